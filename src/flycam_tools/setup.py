@@ -1,0 +1,27 @@
+"""ament_python package setup for flycam_tools."""
+
+from setuptools import find_packages, setup
+
+package_name = "flycam_tools"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["sweeps/*.yaml", "py.typed"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="flycam maintainers",
+    maintainer_email="maintainers@flycam.dev",
+    description="flycam analysis and batch tools.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "flycam-sim = flycam_tools.sim:main",
+        ],
+    },
+)
