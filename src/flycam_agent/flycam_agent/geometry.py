@@ -26,15 +26,15 @@ from numpy.typing import NDArray
 
 __all__ = [
     "FloatArray",
-    "quat_to_matrix",
-    "matrix_to_quat",
-    "yaw_of",
-    "rot_z",
     "focal_length_px",
-    "look_at_optical",
-    "project_points",
     "in_image",
+    "look_at_optical",
+    "matrix_to_quat",
     "pixel_to_centred",
+    "project_points",
+    "quat_to_matrix",
+    "rot_z",
+    "yaw_of",
 ]
 
 FloatArray = NDArray[np.float64]
