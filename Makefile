@@ -1,0 +1,31 @@
+# flycam: the two commands are `make run` (the main job) and `make test`.
+# Both set the workspace up first (launch_scripts/setup.sh: venv, pinned wheels, msgs build);
+# the setup is idempotent and takes well under 10 s when everything is in place.
+
+SHELL := /bin/bash
+RUN_ARGS ?=
+TEST_ARGS ?=
+
+.PHONY: all setup run test lint colcon clean help
+
+help:
+	@echo "make run   - a formation run (N=6, LT, lockstep, rendered): bag + judge report under runs/"
+	@echo "make test  - lint + the whole test suite"
+	@echo "make setup - only the setup (venv, wheels, flycam_msgs build)"
+	@echo "make lint  - ruff + mypy"
+	@echo "make clean - remove build/, install/, runs/ (keeps .venv)"
+
+setup:
+	@launch_scripts/setup.sh
+
+run: setup
+	@launch_scripts/run_formation.sh $(RUN_ARGS)
+
+test: setup
+	@launch_scripts/run_tests.sh $(TEST_ARGS)
+
+lint: setup
+	@source launch_scripts/env.sh && ruff check src test launch_scripts && mypy
+
+clean:
+	rm -rf build install runs log
