@@ -1,0 +1,289 @@
+"""Scenario files: one ROS 2 params YAML per run, read by every flycam process.
+
+A scenario file holds the shared values under ``/**: ros__parameters:`` so that the world node,
+every agent node, the recorder and the single-process reference loop read the same file::
+
+    /**:
+      ros__parameters:
+        n_cameras: 6
+        trajectory: LT
+        alpha: 0.05
+
+Every key is a field of :class:`Scenario` (flat, primitive values, SI units). Unknown keys
+(typos), wrong types and out-of-range values are rejected with :class:`ScenarioError`, one line
+naming the key, the value and the file. The agent's share of the values becomes an
+:class:`~flycam_agent.core.agent.AgentConfig` through :func:`agent_config`; the world builds its
+own configuration from the same :class:`Scenario`.
+
+Pure Python: no rclpy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import pathlib
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from typing import Any
+
+import yaml
+
+from flycam_agent.core.agent import AgentConfig
+
+__all__ = [
+    "CAMERA_MODES",
+    "HEADING_MODES",
+    "PRESETS",
+    "Scenario",
+    "ScenarioError",
+    "agent_config",
+    "load_scenario",
+    "parse_assignment",
+    "preset_path",
+    "scenario_to_yaml",
+]
+
+CAMERA_MODES = ("rendered", "projection")
+HEADING_MODES = ("goal", "velocity", "hold")
+PRESETS = ("lt", "st", "t1", "t2")
+
+
+class ScenarioError(ValueError):
+    """A scenario file or value is invalid; the message is one line naming the problem."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """Every parameter of a flycam run (SPEC defaults). Units in brackets.
+
+    Attributes:
+        n_cameras: number of flying cameras N (>= 3; the paper uses 6, 8, 10, 12).
+        trajectory: target trajectory: LT, ST, T1, T2 or a path to a trajectory CSV.
+        formation_radius: L of Eq. 11 [m], > 0.
+        altitude: A of Eq. 11 [m], > 0.
+        start_speed: initial camera speed along +x [m/s] (SPEC 1: "2 dk" reads 2 m/s).
+        alpha: thrust amplification of Eq. 4 [m/s per step], >= 0.
+        tau_a: history of Eq. 3 [steps], >= 1.
+        epsilon: separation tolerance of Eq. 8 [m], >= 0.
+        sigma_m: Sigma_m = diag(sigma_m, sigma_m) of Eq. 1 [px^2], > 0.
+        noise_pn: detection noise p_n (sigma = p_n * W px), in [0, 1].
+        miss_pm: missed-detection probability p_m per frame, in [0, 1].
+        seed: seed of every random draw of the run (noise models), >= 0.
+        camera_mode: "rendered" (pybullet TinyRenderer + OpenCV detector) or "projection"
+            (exact pinhole projection of the target centre, no rendering).
+        heading_mode: "goal" (the paper's Eq. 10), "velocity" or "hold" (SPEC 4).
+        image_size: image side W = H [px], > 0.
+        angle_of_view: full angle of view phi [rad], in (0, pi).
+        control_period: dk [s], > 0.
+        physics_substeps: physics/controller sub-steps per control step, >= 1.
+        neighbours: ring neighbours per agent (even, >= 2; the circle rule uses two).
+        proximity_noise: std of the proximity sensor's relative positions [m], >= 0.
+        odometry_drift: std of the odometry random walk [m/sqrt(s)], >= 0.
+        target_size: side of the cubic target [m], > 0.
+        steps: steps to run; 0 runs the whole trajectory.
+        hold_altitude: goals keep the take-off altitude (paper Sec. III: one altitude for all).
+        lockstep: distributed runs: the world waits for every goal and the recorder each step.
+        step_timeout: lockstep: seconds the world waits for a missing goal before it lets that
+            drone keep its last goal, > 0.
+    """
+
+    n_cameras: int = 6
+    trajectory: str = "LT"
+    formation_radius: float = 15.0
+    altitude: float = 10.0
+    start_speed: float = 2.0
+    alpha: float = 0.05
+    tau_a: int = 4
+    epsilon: float = 0.1
+    sigma_m: float = 50.0
+    noise_pn: float = 0.0
+    miss_pm: float = 0.0
+    seed: int = 0
+    camera_mode: str = "rendered"
+    heading_mode: str = "goal"
+    image_size: int = 100
+    angle_of_view: float = math.pi / 5.0
+    control_period: float = 0.04
+    physics_substeps: int = 10
+    neighbours: int = 2
+    proximity_noise: float = 0.0
+    odometry_drift: float = 0.0
+    target_size: float = 1.0
+    steps: int = 0
+    hold_altitude: bool = True
+    lockstep: bool = True
+    step_timeout: float = 5.0
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            _check_type(field.name, value, _FIELD_TYPES[field.name])
+        _require(self.n_cameras >= 3, "n_cameras", self.n_cameras, "must be >= 3 (the circle rule needs two neighbours)")
+        _require(self.formation_radius > 0, "formation_radius", self.formation_radius, "must be > 0 [m]")
+        _require(self.altitude > 0, "altitude", self.altitude, "must be > 0 [m]")
+        _require(self.image_size > 0, "image_size", self.image_size, "must be > 0 [px]")
+        _require(0 < self.angle_of_view < math.pi, "angle_of_view", self.angle_of_view, "must be in (0, pi) [rad]")
+        _require(self.control_period > 0, "control_period", self.control_period, "must be > 0 [s]")
+        _require(self.physics_substeps >= 1, "physics_substeps", self.physics_substeps, "must be >= 1")
+        _require(
+            self.neighbours >= 2 and self.neighbours % 2 == 0 and self.neighbours < self.n_cameras,
+            "neighbours", self.neighbours, f"must be even, >= 2 and < n_cameras ({self.n_cameras})",
+        )
+        _require(self.proximity_noise >= 0, "proximity_noise", self.proximity_noise, "must be >= 0 [m]")
+        _require(self.odometry_drift >= 0, "odometry_drift", self.odometry_drift, "must be >= 0 [m/sqrt(s)]")
+        _require(self.target_size > 0, "target_size", self.target_size, "must be > 0 [m]")
+        _require(self.steps >= 0, "steps", self.steps, "must be >= 0 (0 = the whole trajectory)")
+        _require(self.seed >= 0, "seed", self.seed, "must be >= 0")
+        _require(self.step_timeout > 0, "step_timeout", self.step_timeout, "must be > 0 [s]")
+        _require(self.camera_mode in CAMERA_MODES, "camera_mode", self.camera_mode, f"must be one of {CAMERA_MODES}")
+        _require(
+            self.heading_mode in HEADING_MODES, "heading_mode", self.heading_mode, f"must be one of {HEADING_MODES}"
+        )
+        _require(bool(self.trajectory.strip()), "trajectory", self.trajectory, "must not be empty")
+        try:
+            agent_config(self)
+        except ValueError as err:
+            raise ScenarioError(str(err)) from err
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A copy with some values changed (validated like a file)."""
+        return from_mapping({**self.as_dict(), **changes}, source="replace()")
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain dict of every value (the resolved parameters written into summaries and bags)."""
+        return dataclasses.asdict(self)
+
+
+_FIELD_TYPES: dict[str, type] = {
+    field.name: {"int": int, "float": float, "str": str, "bool": bool}[str(field.type)]
+    for field in dataclasses.fields(Scenario)
+}
+
+
+def _check_type(name: str, value: Any, expected: type) -> None:
+    if expected is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if ok and not math.isfinite(float(value)):
+            raise ScenarioError(f"scenario value {name}={value!r} must be a finite number")
+    elif expected is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, expected)
+    if not ok:
+        raise ScenarioError(f"scenario value {name}={value!r} has type {type(value).__name__}, expected {expected.__name__}")
+
+
+def _require(condition: bool, name: str, value: Any, message: str) -> None:
+    if not condition:
+        raise ScenarioError(f"scenario value {name}={value!r} {message}")
+
+
+def _coerce(name: str, value: Any) -> Any:
+    """Ints are accepted where floats are expected (YAML writes 15 for 15.0)."""
+    if _FIELD_TYPES[name] is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def from_mapping(values: Mapping[str, Any], *, source: str) -> Scenario:
+    """Build a validated :class:`Scenario` from a flat mapping; unknown keys are errors."""
+    known = set(_FIELD_TYPES)
+    for key in values:
+        if key not in known:
+            hint = difflib.get_close_matches(str(key), sorted(known), n=1)
+            suggestion = f" (did you mean {hint[0]!r}?)" if hint else ""
+            raise ScenarioError(f"{source}: unknown scenario key {key!r}{suggestion}")
+    try:
+        return Scenario(**{key: _coerce(key, value) for key, value in values.items()})
+    except ScenarioError as err:
+        raise ScenarioError(f"{source}: {err}") from err
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """Parse a ``--set name=value`` override; the value is read as YAML (``alpha=0.1``, ``lockstep=false``)."""
+    name, sep, raw = text.partition("=")
+    if not sep or not name.strip():
+        raise ScenarioError(f"--set {text!r}: expected name=value")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else raw
+    except yaml.YAMLError as err:
+        raise ScenarioError(f"--set {text!r}: value is not valid YAML") from err
+    return name.strip(), value
+
+
+def preset_path(name: str) -> pathlib.Path:
+    """Path of a shipped scenario (``lt``, ``st``, ``t1``, ``t2``)."""
+    key = name.lower().removesuffix(".yaml")
+    if key not in PRESETS:
+        raise ScenarioError(f"unknown scenario preset {name!r}; known: {', '.join(PRESETS)}")
+    return pathlib.Path(str(resources.files("flycam_agent") / "scenarios" / f"{key}.yaml"))
+
+
+def _read_file(path: pathlib.Path) -> dict[str, Any]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ScenarioError(f"cannot read scenario file {path}: {err.strerror}") from err
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ScenarioError(f"{path}: not valid YAML{where}") from err
+    if not isinstance(document, dict) or "/**" not in document:
+        raise ScenarioError(f"{path}: expected a ROS 2 params file with the shared values under '/**: ros__parameters:'")
+    extra = sorted(set(document) - {"/**"})
+    if extra:
+        raise ScenarioError(f"{path}: only the '/**' section is allowed in a scenario file, found {extra}")
+    section = document["/**"]
+    if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+        raise ScenarioError(f"{path}: '/**' must hold a 'ros__parameters' mapping")
+    return dict(section["ros__parameters"])
+
+
+def load_scenario(
+    path: str | pathlib.Path | None = None,
+    *,
+    overrides: Mapping[str, Any] | None = None,
+    assignments: Sequence[str] = (),
+) -> Scenario:
+    """Read a scenario file (default: the shipped LT preset), then apply overrides and ``--set`` assignments.
+
+    ``path`` may also be a preset name (``lt``, ``st``, ``t1``, ``t2``).
+    """
+    if path is None:
+        file = preset_path("lt")
+    elif isinstance(path, str) and path.lower().removesuffix(".yaml") in PRESETS and not pathlib.Path(path).exists():
+        file = preset_path(path)
+    else:
+        file = pathlib.Path(path)
+    values = _read_file(file)
+    values.update(overrides or {})
+    for text in assignments:
+        name, value = parse_assignment(text)
+        values[name] = value
+    return from_mapping(values, source=str(file))
+
+
+def scenario_to_yaml(scenario: Scenario) -> str:
+    """The resolved scenario as a params YAML file (round-trips through :func:`load_scenario`)."""
+    return yaml.safe_dump({"/**": {"ros__parameters": scenario.as_dict()}}, sort_keys=False)
+
+
+def agent_config(scenario: Scenario) -> AgentConfig:
+    """The agent's share of a scenario."""
+    return AgentConfig(
+        alpha=scenario.alpha,
+        tau_a=scenario.tau_a,
+        epsilon=scenario.epsilon,
+        sigma_m=scenario.sigma_m,
+        noise_pn=scenario.noise_pn,
+        miss_pm=scenario.miss_pm,
+        image_size=scenario.image_size,
+        heading_mode=scenario.heading_mode,
+        control_period=scenario.control_period,
+        start_velocity=(scenario.start_speed, 0.0, 0.0),
+        hold_altitude=scenario.hold_altitude,
+    )
