@@ -22,6 +22,7 @@ setup(
     entry_points={
         "console_scripts": [
             "flycam-sim = flycam_tools.sim:main",
+            "flycam-judge = flycam_tools.judge:main",
         ],
     },
 )

@@ -1,0 +1,683 @@
+"""Reading and writing flycam run bags (rosbag2, MCAP storage) with rosbags, without rclpy.
+
+A run bag holds the topic contract of the distributed system (see :func:`expected_topics`):
+per drone i the namespace ``/fc<i>`` (camera, odometry, neighbour readings, velocity
+shares, detections, goals), and globally ``/clock``, ``/flycam/ground_truth`` (one
+flycam_msgs/WorldState per step, the judge's main input) and ``/flycam/step_ack``. The
+rosbag2 metadata ``custom_data`` holds ``flycam.scenario`` (the resolved scenario as YAML
+text) and ``flycam.version``.
+
+- :func:`flycam_typestore`: the ROS 2 Jazzy typestore plus every flycam_msgs ``.msg``.
+- :func:`read_run`: a bag -> :class:`RunRecord` (ground truth and detection series as
+  :mod:`flycam_tools.metrics` arrays, message counts, custom data, missing topics).
+- :func:`open_run_writer`: a :class:`RunWriter` context manager for the recorder and test
+  fixtures; :func:`write_ground_truth` / :func:`write_detections` write whole series.
+
+Every problem with a bag raises :class:`~flycam_tools.errors.BagError` with a one-line
+message naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import struct
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+import numpy as np
+from rosbags.interfaces import Connection
+from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from flycam_agent.geometry import FloatArray, matrix_to_quat, quat_to_matrix
+from flycam_tools.errors import BagError, MessageDefinitionError
+from flycam_tools.metrics import DETECTED, MISSING, DetectionSeries, GroundTruthSeries
+
+__all__ = [
+    "AGENT_TOPICS",
+    "CLOCK_TOPIC",
+    "DETECTION_TYPE",
+    "GLOBAL_TOPICS",
+    "GROUND_TRUTH_TOPIC",
+    "SCENARIO_KEY",
+    "STEP_ACK_TOPIC",
+    "VERSION_KEY",
+    "WORLD_STATE_TYPE",
+    "RunRecord",
+    "RunWriter",
+    "agent_namespace",
+    "detection_message",
+    "expected_topics",
+    "flycam_msg_dir",
+    "flycam_typestore",
+    "open_run_writer",
+    "read_run",
+    "stamp_message",
+    "world_state_message",
+    "write_detections",
+    "write_ground_truth",
+]
+
+MSGS_PACKAGE = "flycam_msgs"
+WORLD_STATE_TYPE = "flycam_msgs/msg/WorldState"
+DETECTION_TYPE = "flycam_msgs/msg/Detection"
+GROUND_TRUTH_TOPIC = "/flycam/ground_truth"
+CLOCK_TOPIC = "/clock"
+STEP_ACK_TOPIC = "/flycam/step_ack"
+DETECTION_SUFFIX = "detection"
+SCENARIO_KEY = "flycam.scenario"
+VERSION_KEY = "flycam.version"
+WORLD_FRAME = "world"
+ROSBAG2_VERSION: Literal[9] = 9
+NS_PER_S = 1_000_000_000
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+METADATA_FILE = "metadata.yaml"
+
+GLOBAL_TOPICS: dict[str, str] = {
+    CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
+    GROUND_TRUTH_TOPIC: WORLD_STATE_TYPE,
+    STEP_ACK_TOPIC: "flycam_msgs/msg/StepAck",
+}
+"""Global topics of a run and their types."""
+
+AGENT_TOPICS: dict[str, str] = {
+    "camera/image_raw": "sensor_msgs/msg/Image",
+    "camera/camera_info": "sensor_msgs/msg/CameraInfo",
+    "odom": "nav_msgs/msg/Odometry",
+    "neighbours": "flycam_msgs/msg/NeighbourReadings",
+    "velocity/predicted": "flycam_msgs/msg/VelocityShare",
+    "velocity/consensus": "flycam_msgs/msg/VelocityShare",
+    DETECTION_SUFFIX: DETECTION_TYPE,
+    "goal": "flycam_msgs/msg/Goal",
+}
+"""Per-drone topics, relative to the namespace ``/fc<i>``, and their types."""
+
+_AGENT_TOPIC_RE = re.compile(r"^/fc(\d+)/(.+)$")
+
+# What rosbags (and the storage underneath) raise on unreadable input. A truncated or
+# foreign file fails deep inside the storage plugins, so the low-level errors are here too.
+_READ_ERRORS: tuple[type[BaseException], ...] = (
+    ReaderError,
+    SerdeError,
+    OSError,
+    ValueError,
+    KeyError,
+    IndexError,
+    TypeError,
+    AttributeError,
+    AssertionError,
+    EOFError,
+    struct.error,
+)
+
+
+def agent_namespace(agent_id: int) -> str:
+    """ROS namespace of drone ``agent_id``: ``/fc<i>``."""
+    return f"/fc{int(agent_id)}"
+
+
+def expected_topics(agent_ids: Iterable[int]) -> dict[str, str]:
+    """Topic -> message type of a complete run with drones ``agent_ids`` (globals first)."""
+    topics = dict(GLOBAL_TOPICS)
+    for agent in agent_ids:
+        for suffix, msgtype in AGENT_TOPICS.items():
+            topics[f"{agent_namespace(agent)}/{suffix}"] = msgtype
+    return topics
+
+
+def _expected_type(topic: str) -> str | None:
+    if topic in GLOBAL_TOPICS:
+        return GLOBAL_TOPICS[topic]
+    match = _AGENT_TOPIC_RE.match(topic)
+    return AGENT_TOPICS.get(match.group(2)) if match else None
+
+
+def _msg_dir_candidates() -> list[Path]:
+    """Where the flycam_msgs ``.msg`` files may be: installed prefixes first, then the source tree."""
+    candidates = [
+        Path(prefix) / "share" / MSGS_PACKAGE / "msg"
+        for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+        if prefix
+    ]
+    repo = Path(__file__).resolve().parents[3]  # <repo>/src/flycam_tools/flycam_tools/bag.py
+    candidates.append(repo / "src" / MSGS_PACKAGE / "msg")
+    return candidates
+
+
+def flycam_msg_dir() -> Path:
+    """The first directory holding flycam_msgs ``.msg`` files (AMENT_PREFIX_PATH, then the source tree)."""
+    candidates = _msg_dir_candidates()
+    for directory in candidates:
+        if directory.is_dir() and any(directory.glob("*.msg")):
+            return directory
+    raise MessageDefinitionError(
+        "cannot find the flycam_msgs .msg files; looked in " + ", ".join(str(c) for c in candidates)
+    )
+
+
+def flycam_typestore() -> Typestore:
+    """A new ROS 2 Jazzy typestore with every flycam_msgs message registered from its ``.msg`` file."""
+    directory = flycam_msg_dir()
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    types: dict[str, Any] = {}
+    for msg_file in sorted(directory.glob("*.msg")):
+        try:
+            types.update(
+                get_types_from_msg(msg_file.read_text(encoding="utf-8"), f"{MSGS_PACKAGE}/msg/{msg_file.stem}")
+            )
+        except (OSError, ValueError) as err:
+            raise MessageDefinitionError(f"{msg_file}: cannot parse message definition: {err}") from err
+    typestore.register(types)
+    return typestore
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True, eq=False)
+class RunRecord:
+    """What :func:`read_run` found in a bag.
+
+    Attributes:
+        path: the bag that was read.
+        ground_truth: the /flycam/ground_truth series; None if the bag has no such messages.
+        detections: the /fc<i>/detection series (on the ground-truth steps and agents when there
+            is ground truth); None if the bag has no detection messages.
+        message_counts: messages per topic (every topic in the bag, zero counts included).
+        topic_types: message type per topic.
+        custom_data: the rosbag2 metadata ``custom_data`` (empty for a bare .mcap file).
+        missing_topics: topics of :func:`expected_topics` (for the agents found) with no message, sorted.
+    """
+
+    path: Path
+    ground_truth: GroundTruthSeries | None
+    detections: DetectionSeries | None
+    message_counts: dict[str, int]
+    topic_types: dict[str, str]
+    custom_data: dict[str, str]
+    missing_topics: tuple[str, ...]
+
+    @property
+    def scenario_yaml(self) -> str | None:
+        """The resolved scenario (YAML text) stored by the recorder, if any."""
+        return self.custom_data.get(SCENARIO_KEY)
+
+    @property
+    def version(self) -> str | None:
+        """The flycam version stored by the recorder, if any."""
+        return self.custom_data.get(VERSION_KEY)
+
+    @property
+    def agent_ids(self) -> tuple[int, ...]:
+        """Drone ids of the run: from the ground truth, else the detections, else the topic names."""
+        if self.ground_truth is not None:
+            return tuple(int(i) for i in self.ground_truth.agent_ids)
+        if self.detections is not None:
+            return tuple(int(i) for i in self.detections.agent_ids)
+        return _agents_from_topics(self.message_counts)
+
+
+def _agents_from_topics(topics: Iterable[str]) -> tuple[int, ...]:
+    ids = {int(m.group(1)) for t in topics if (m := _AGENT_TOPIC_RE.match(t)) and m.group(2) in AGENT_TOPICS}
+    return tuple(sorted(ids))
+
+
+def _check_mcap_file(file: Path) -> None:
+    """Clear errors for the common ways an MCAP file is broken, before rosbags sees it."""
+    try:
+        size = file.stat().st_size
+        with file.open("rb") as stream:
+            head = stream.read(len(MCAP_MAGIC))
+            stream.seek(max(0, size - len(MCAP_MAGIC)))
+            tail = stream.read(len(MCAP_MAGIC))
+    except OSError as err:
+        raise BagError(f"{file}: cannot open: {err.strerror or err}") from err
+    if size == 0:
+        raise BagError(f"{file}: empty file (0 bytes), not an MCAP bag")
+    if head != MCAP_MAGIC:
+        raise BagError(f"{file}: not an MCAP file (bad magic bytes)")
+    if tail != MCAP_MAGIC or size < 2 * len(MCAP_MAGIC):
+        raise BagError(f"{file}: truncated MCAP file (no end magic; was the recorder stopped before closing it?)")
+
+
+def _resolve_bag(path: Path) -> Path:
+    """The path to hand to rosbags: a rosbag2 directory or a bare .mcap file; BagError otherwise."""
+    if not path.exists():
+        raise BagError(f"{path}: no such file or directory")
+    if path.is_dir():
+        if not (path / METADATA_FILE).is_file():
+            raise BagError(f"{path}: not a rosbag2 bag directory (no {METADATA_FILE})")
+        for file in sorted(path.glob("*.mcap")):
+            _check_mcap_file(file)
+        return path
+    if path.suffix == ".mcap":
+        if (path.parent / METADATA_FILE).is_file():
+            return _resolve_bag(path.parent)
+        _check_mcap_file(path)
+        return path
+    raise BagError(f"{path}: not a bag (expected a rosbag2 directory or an .mcap file)")
+
+
+def _check_schema(bag: Path, connections: Sequence[Connection], typestore: Typestore) -> None:
+    for conn in connections:
+        want = _expected_type(conn.topic)
+        if want is not None and conn.msgtype != want:
+            raise BagError(f"{bag}: topic {conn.topic} has type {conn.msgtype}, expected {want}")
+        if want in (WORLD_STATE_TYPE, DETECTION_TYPE) and conn.digest:
+            ours = typestore.hash_rihs01(conn.msgtype)
+            if conn.digest != ours:
+                raise BagError(
+                    f"{bag}: topic {conn.topic} was recorded with another definition of {conn.msgtype} "
+                    f"(hash {conn.digest}, this flycam_msgs has {ours})"
+                )
+
+
+def _time_s(header: Any) -> float:
+    """Header stamp -> seconds (through integer nanoseconds, so k * 40 ms reads back as k * 0.04 s)."""
+    return (int(header.stamp.sec) * NS_PER_S + int(header.stamp.nanosec)) / NS_PER_S
+
+
+def _ground_truth(bag: Path, messages: Sequence[Any]) -> GroundTruthSeries | None:
+    if not messages:
+        return None
+    by_step: dict[int, Any] = {}
+    for msg in messages:  # one message per step; a repeated step keeps its first message
+        by_step.setdefault(int(msg.step), msg)
+    rows = [by_step[s] for s in sorted(by_step)]
+    first = rows[0]
+    ids = np.asarray(first.agent_ids, dtype=np.int64)
+    n = ids.size
+    k = len(rows)
+    target_position = np.empty((k, 3))
+    target_velocity = np.empty((k, 3))
+    drone_position = np.empty((k, n, 3))
+    drone_orientation = np.empty((k, n, 4))
+    drone_velocity = np.empty((k, n, 3))
+    camera_rotation = np.empty((k, n, 3, 3))
+    time = np.empty(k)
+    for row, msg in enumerate(rows):
+        step = int(msg.step)
+        if not np.array_equal(np.asarray(msg.agent_ids, dtype=np.int64), ids):
+            raise BagError(
+                f"{bag}: {GROUND_TRUTH_TOPIC} agent_ids change at step {step} "
+                f"({list(msg.agent_ids)} after {ids.tolist()})"
+            )
+        lengths = {len(msg.drone_poses), len(msg.drone_velocities), len(msg.camera_orientations)}
+        if lengths != {n}:
+            raise BagError(
+                f"{bag}: {GROUND_TRUTH_TOPIC} step {step}: {n} agent ids but arrays of lengths {sorted(lengths)}"
+            )
+        time[row] = _time_s(msg.header)
+        p, v = msg.target_position, msg.target_velocity
+        target_position[row] = (p.x, p.y, p.z)
+        target_velocity[row] = (v.x, v.y, v.z)
+        for i in range(n):
+            pose = msg.drone_poses[i]
+            q = pose.orientation
+            c = msg.camera_orientations[i]
+            vel = msg.drone_velocities[i]
+            drone_position[row, i] = (pose.position.x, pose.position.y, pose.position.z)
+            drone_orientation[row, i] = (q.x, q.y, q.z, q.w)
+            drone_velocity[row, i] = (vel.x, vel.y, vel.z)
+            try:
+                camera_rotation[row, i] = quat_to_matrix((c.x, c.y, c.z, c.w))
+            except ValueError as err:
+                raise BagError(f"{bag}: {GROUND_TRUTH_TOPIC} step {step} camera {ids[i]}: {err}") from err
+    origins = first.odom_origins
+    odom_origin = np.array([(o.x, o.y, o.z) for o in origins]) if len(origins) == n else None
+    try:
+        return GroundTruthSeries(
+            steps=np.array(sorted(by_step), dtype=np.int64),
+            time=time,
+            target_position=target_position,
+            target_velocity=target_velocity,
+            agent_ids=ids,
+            drone_position=drone_position,
+            drone_velocity=drone_velocity,
+            camera_rotation=camera_rotation,
+            focal_px=float(first.focal_length_px),
+            width=int(first.image_width),
+            height=int(first.image_height),
+            drone_orientation=drone_orientation,
+            odom_origin=odom_origin,
+        )
+    except ValueError as err:
+        raise BagError(f"{bag}: {GROUND_TRUTH_TOPIC}: {err}") from err
+
+
+def _detections(bag: Path, messages: Sequence[tuple[str, Any]], gt: GroundTruthSeries | None) -> DetectionSeries | None:
+    if not messages:
+        return None
+    for topic, msg in messages:
+        match = _AGENT_TOPIC_RE.match(topic)
+        if match is None or int(match.group(1)) != int(msg.agent_id):
+            raise BagError(f"{bag}: {topic} carries a detection of agent_id {msg.agent_id} (step {msg.step})")
+    if gt is not None:
+        steps, ids = gt.steps, gt.agent_ids
+        unknown = sorted({int(m.agent_id) for _, m in messages} - {int(i) for i in ids})
+        if unknown:
+            raise BagError(f"{bag}: detections from agents {unknown} not in the ground truth agents {ids.tolist()}")
+    else:
+        steps = np.array(sorted({int(m.step) for _, m in messages}), dtype=np.int64)
+        ids = np.array(sorted({int(m.agent_id) for _, m in messages}), dtype=np.int64)
+    row_of = {int(s): r for r, s in enumerate(steps)}
+    col_of = {int(a): c for c, a in enumerate(ids)}
+    status = np.full((steps.size, ids.size), MISSING, dtype=np.int64)
+    uv = np.full((steps.size, ids.size, 2), np.nan)
+    time = np.full(steps.size, np.nan)
+    for _, msg in messages:
+        row = row_of.get(int(msg.step))
+        if row is None:  # a detection for a step without ground truth: nothing to compare it with
+            continue
+        col = col_of[int(msg.agent_id)]
+        if status[row, col] != MISSING:  # a repeated message keeps the first one
+            continue
+        status[row, col] = int(msg.status)
+        if int(msg.status) == DETECTED:
+            uv[row, col] = (msg.u, msg.v)
+        if math.isnan(time[row]):
+            time[row] = _time_s(msg.header)
+    try:
+        return DetectionSeries(steps=steps, agent_ids=ids, status=status, uv=uv, time=time)
+    except ValueError as err:
+        raise BagError(f"{bag}: detections: {err}") from err
+
+
+def read_run(path: str | os.PathLike[str]) -> RunRecord:
+    """Read a run bag (a rosbag2 directory, or a bare .mcap file) into a :class:`RunRecord`.
+
+    Raises :class:`~flycam_tools.errors.BagError` when the path is missing, is not a bag,
+    is empty (no messages), is truncated or corrupt, or a known topic has the wrong type or
+    was recorded with another definition of the flycam message.
+    """
+    bag = Path(path)
+    source = _resolve_bag(bag)
+    typestore = flycam_typestore()
+    gt_messages: list[Any] = []
+    det_messages: list[tuple[str, Any]] = []
+    try:
+        with Reader(source) as reader:
+            if reader.message_count == 0:
+                raise BagError(f"{bag}: empty bag (no messages)")
+            connections = list(reader.connections)
+            _check_schema(bag, connections, typestore)
+            counts: dict[str, int] = {}
+            types: dict[str, str] = {}
+            for conn in connections:
+                counts[conn.topic] = counts.get(conn.topic, 0) + int(conn.msgcount)
+                types[conn.topic] = conn.msgtype
+            custom = dict(reader.storage.metadata.custom or {})
+            wanted = [
+                c for c in connections if c.topic == GROUND_TRUTH_TOPIC or _expected_type(c.topic) == DETECTION_TYPE
+            ]
+            if wanted:
+                for conn, _timestamp, raw in reader.messages(connections=wanted):
+                    try:
+                        msg = typestore.deserialize_cdr(raw, conn.msgtype)
+                    except _READ_ERRORS as err:
+                        raise BagError(f"{bag}: cannot decode a {conn.msgtype} message on {conn.topic}: {err}") from err
+                    if conn.topic == GROUND_TRUTH_TOPIC:
+                        gt_messages.append(msg)
+                    else:
+                        det_messages.append((conn.topic, msg))
+    except BagError:
+        raise
+    except _READ_ERRORS as err:
+        raise BagError(f"{bag}: not a readable rosbag2 bag: {type(err).__name__}: {err}") from err
+
+    gt = _ground_truth(bag, gt_messages)
+    det = _detections(bag, det_messages, gt)
+    if gt is not None:
+        agents: tuple[int, ...] = tuple(int(i) for i in gt.agent_ids)
+    elif det is not None:
+        agents = tuple(int(i) for i in det.agent_ids)
+    else:
+        agents = _agents_from_topics(counts)
+    missing = tuple(sorted(t for t in expected_topics(agents) if counts.get(t, 0) == 0))
+    return RunRecord(
+        path=bag,
+        ground_truth=gt,
+        detections=det,
+        message_counts=counts,
+        topic_types=types,
+        custom_data={str(k): str(v) for k, v in custom.items()},
+        missing_topics=missing,
+    )
+
+
+# --------------------------------------------------------------------------- writing
+
+
+class RunWriter:
+    """Writes a run bag: rosbag2 version 9, MCAP storage, flycam custom data. A context manager.
+
+    Topics get a connection on first use (or :meth:`add_topic`); messages are either
+    rosbags message objects (:meth:`write`, serialized with ``typestore.serialize_cdr``) or
+    CDR bytes already serialized elsewhere, e.g. by rclpy (:meth:`write_raw`). On an
+    exception inside the ``with`` block the bag is aborted (left without metadata.yaml).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        scenario_yaml: str,
+        version: str,
+        custom_data: Mapping[str, str] | None = None,
+        typestore: Typestore | None = None,
+    ) -> None:
+        """Prepare (not yet open) a writer for a new bag directory ``path``, which must not exist."""
+        self.path = Path(path)
+        self.typestore = typestore if typestore is not None else flycam_typestore()
+        self._custom = {**(custom_data or {}), SCENARIO_KEY: scenario_yaml, VERSION_KEY: version}
+        for key, value in self._custom.items():
+            if not isinstance(value, str):
+                raise ValueError(f"custom data {key!r} must be a string, got {type(value).__name__}")
+        self._writer: Writer | None = None
+        self._connections: dict[str, Connection] = {}
+        self.message_count = 0
+
+    def open(self) -> RunWriter:
+        """Create the bag directory and the MCAP file."""
+        if self._writer is not None:
+            raise BagError(f"{self.path}: writer already open")
+        try:
+            writer = Writer(self.path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
+            for key, value in self._custom.items():
+                writer.set_custom_data(key, value)
+            writer.open()
+        except (WriterError, OSError) as err:
+            raise BagError(f"{self.path}: cannot create bag: {err}") from err
+        self._writer = writer
+        return self
+
+    def _open_writer(self) -> Writer:
+        if self._writer is None:
+            raise BagError(f"{self.path}: writer is not open")
+        return self._writer
+
+    def add_topic(self, topic: str, msgtype: str) -> Connection:
+        """The connection of ``topic`` (created on first call); BagError if it already has another type."""
+        existing = self._connections.get(topic)
+        if existing is not None:
+            if existing.msgtype != msgtype:
+                raise BagError(f"{self.path}: topic {topic} already has type {existing.msgtype}, not {msgtype}")
+            return existing
+        if msgtype not in self.typestore.types:
+            raise BagError(f"{self.path}: unknown message type {msgtype} for topic {topic}")
+        try:
+            conn = self._open_writer().add_connection(topic, msgtype, typestore=self.typestore)
+        except WriterError as err:
+            raise BagError(f"{self.path}: cannot add topic {topic}: {err}") from err
+        self._connections[topic] = conn
+        return conn
+
+    def write_raw(self, topic: str, msgtype: str, data: bytes | memoryview, *, timestamp_ns: int) -> None:
+        """Write one CDR-serialized message received at ``timestamp_ns`` [ns, sim time]."""
+        if timestamp_ns < 0:
+            raise ValueError(f"timestamp_ns must be >= 0, got {timestamp_ns}")
+        conn = self.add_topic(topic, msgtype)
+        try:
+            self._open_writer().write(conn, int(timestamp_ns), data)
+        except WriterError as err:
+            raise BagError(f"{self.path}: cannot write to {topic}: {err}") from err
+        self.message_count += 1
+
+    def write(self, topic: str, msg: Any, *, timestamp_ns: int | None = None) -> None:
+        """Write a rosbags message object; the record time defaults to ``msg.header.stamp`` [ns]."""
+        msgtype = str(msg.__msgtype__)
+        if timestamp_ns is None:
+            header = getattr(msg, "header", None)
+            if header is None:
+                raise ValueError(f"a {msgtype} has no header: pass timestamp_ns for topic {topic}")
+            timestamp_ns = int(header.stamp.sec) * NS_PER_S + int(header.stamp.nanosec)
+        self.write_raw(topic, msgtype, self.typestore.serialize_cdr(msg, msgtype), timestamp_ns=timestamp_ns)
+
+    def close(self) -> None:
+        """Finish the MCAP file and write metadata.yaml."""
+        writer = self._open_writer()
+        self._writer = None
+        try:
+            writer.close()
+        except (WriterError, OSError) as err:
+            raise BagError(f"{self.path}: cannot close bag: {err}") from err
+
+    def abort(self) -> None:
+        """Stop writing without metadata.yaml (the bag is then unreadable by design)."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            writer.abort()
+
+    def __enter__(self) -> RunWriter:
+        """Open if not open yet (``open_run_writer`` already opened it)."""
+        return self if self._writer is not None else self.open()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc_val: BaseException | None,
+        exc_tb: TracebackType | None,
+    ) -> Literal[False]:
+        """Close, or abort on an exception."""
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+
+def open_run_writer(
+    path: str | os.PathLike[str],
+    *,
+    scenario_yaml: str,
+    version: str,
+    custom_data: Mapping[str, str] | None = None,
+    typestore: Typestore | None = None,
+) -> RunWriter:
+    """Create a new run bag at ``path`` (a directory that must not exist) and return its open writer.
+
+    Use as ``with open_run_writer(path, scenario_yaml=..., version=...) as writer: ...``.
+    """
+    return RunWriter(
+        path, scenario_yaml=scenario_yaml, version=version, custom_data=custom_data, typestore=typestore
+    ).open()
+
+
+# --------------------------------------------------------------------------- message builders
+
+
+def stamp_message(typestore: Typestore, time_s: float) -> Any:
+    """builtin_interfaces/Time of ``time_s`` [s, sim time], rounded to whole nanoseconds."""
+    if not (math.isfinite(time_s) and time_s >= 0.0):
+        raise ValueError(f"stamp time must be finite and >= 0 s, got {time_s}")
+    ns = round(time_s * NS_PER_S)
+    return typestore.types["builtin_interfaces/msg/Time"](sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+def world_state_message(typestore: Typestore, gt: GroundTruthSeries, row: int) -> Any:
+    """flycam_msgs/WorldState of row ``row`` of ``gt``.
+
+    Unknown optional fields are written as identity attitudes and zero odometry origins.
+    """
+    types = typestore.types
+    point, vector = types["geometry_msgs/msg/Point"], types["geometry_msgs/msg/Vector3"]
+    quat, pose_t = types["geometry_msgs/msg/Quaternion"], types["geometry_msgs/msg/Pose"]
+
+    def quaternion(q: Sequence[float] | FloatArray) -> Any:
+        return quat(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+    n = gt.n_agents
+    identity = (0.0, 0.0, 0.0, 1.0)
+    poses = [
+        pose_t(
+            position=point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+            orientation=quaternion(gt.drone_orientation[row, i] if gt.drone_orientation is not None else identity),
+        )
+        for i, p in enumerate(gt.drone_position[row])
+    ]
+    origins = gt.odom_origin if gt.odom_origin is not None else np.zeros((n, 3))
+    tp, tv = gt.target_position[row], gt.target_velocity[row]
+    return types[WORLD_STATE_TYPE](
+        header=types["std_msgs/msg/Header"](stamp=stamp_message(typestore, float(gt.time[row])), frame_id=WORLD_FRAME),
+        step=int(gt.steps[row]),
+        target_position=point(x=float(tp[0]), y=float(tp[1]), z=float(tp[2])),
+        target_velocity=vector(x=float(tv[0]), y=float(tv[1]), z=float(tv[2])),
+        agent_ids=gt.agent_ids.astype(np.uint32),
+        drone_poses=poses,
+        drone_velocities=[vector(x=float(v[0]), y=float(v[1]), z=float(v[2])) for v in gt.drone_velocity[row]],
+        camera_orientations=[quaternion(matrix_to_quat(r)) for r in gt.camera_rotation[row]],
+        odom_origins=[point(x=float(o[0]), y=float(o[1]), z=float(o[2])) for o in origins],
+        focal_length_px=float(gt.focal_px),
+        image_width=int(gt.width),
+        image_height=int(gt.height),
+    )
+
+
+def detection_message(typestore: Typestore, det: DetectionSeries, row: int, col: int, *, time_s: float) -> Any:
+    """flycam_msgs/Detection of camera ``col`` at row ``row`` of ``det``, stamped ``time_s`` [s]."""
+    status = int(det.status[row, col])
+    if status == MISSING:
+        raise ValueError(f"row {row} camera {col} is MISSING: there is no message to write")
+    agent = int(det.agent_ids[col])
+    u, v = (float(det.uv[row, col, 0]), float(det.uv[row, col, 1])) if status == DETECTED else (math.nan, math.nan)
+    return typestore.types[DETECTION_TYPE](
+        header=typestore.types["std_msgs/msg/Header"](
+            stamp=stamp_message(typestore, time_s), frame_id=f"fc{agent}/camera_optical"
+        ),
+        agent_id=agent,
+        step=int(det.steps[row]),
+        status=status,
+        u=u,
+        v=v,
+        pixel_count=0,
+    )
+
+
+def write_ground_truth(writer: RunWriter, gt: GroundTruthSeries) -> None:
+    """Write every row of ``gt`` to /flycam/ground_truth, stamped with its sim time."""
+    for row in range(gt.n_steps):
+        writer.write(GROUND_TRUTH_TOPIC, world_state_message(writer.typestore, gt, row))
+
+
+def write_detections(writer: RunWriter, det: DetectionSeries, *, time_s: Sequence[float] | None = None) -> None:
+    """Write every non-MISSING entry of ``det`` to /fc<i>/detection.
+
+    Stamps come from ``time_s`` [s] (one per row), else ``det.time``; one of them is needed.
+    """
+    times = det.time if time_s is None else np.asarray(time_s, dtype=float)
+    if times is None or len(times) != det.n_steps:
+        raise ValueError(f"write_detections needs one stamp per step ({det.n_steps}), got {times}")
+    for row in range(det.n_steps):
+        for col, agent in enumerate(det.agent_ids):
+            if det.status[row, col] != MISSING:
+                writer.write(
+                    f"{agent_namespace(int(agent))}/{DETECTION_SUFFIX}",
+                    detection_message(writer.typestore, det, row, col, time_s=float(times[row])),
+                )
