@@ -120,7 +120,9 @@ class Scenario:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             _check_type(field.name, value, _FIELD_TYPES[field.name])
-        _require(self.n_cameras >= 3, "n_cameras", self.n_cameras, "must be >= 3 (the circle rule needs two neighbours)")
+        _require(
+            self.n_cameras >= 3, "n_cameras", self.n_cameras, "must be >= 3 (the circle rule needs two neighbours)"
+        )
         _require(self.formation_radius > 0, "formation_radius", self.formation_radius, "must be > 0 [m]")
         _require(self.altitude > 0, "altitude", self.altitude, "must be > 0 [m]")
         _require(self.image_size > 0, "image_size", self.image_size, "must be > 0 [px]")
@@ -172,7 +174,9 @@ def _check_type(name: str, value: Any, expected: type) -> None:
     else:
         ok = isinstance(value, expected)
     if not ok:
-        raise ScenarioError(f"scenario value {name}={value!r} has type {type(value).__name__}, expected {expected.__name__}")
+        raise ScenarioError(
+            f"scenario value {name}={value!r} has type {type(value).__name__}, expected {expected.__name__}"
+        )
 
 
 def _require(condition: bool, name: str, value: Any, message: str) -> None:
@@ -233,7 +237,9 @@ def _read_file(path: pathlib.Path) -> dict[str, Any]:
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ScenarioError(f"{path}: not valid YAML{where}") from err
     if not isinstance(document, dict) or "/**" not in document:
-        raise ScenarioError(f"{path}: expected a ROS 2 params file with the shared values under '/**: ros__parameters:'")
+        raise ScenarioError(
+            f"{path}: expected a ROS 2 params file with the shared values under '/**: ros__parameters:'"
+        )
     extra = sorted(set(document) - {"/**"})
     if extra:
         raise ScenarioError(f"{path}: only the '/**' section is allowed in a scenario file, found {extra}")

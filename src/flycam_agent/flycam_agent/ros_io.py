@@ -1,0 +1,167 @@
+"""The ROS edge shared by every flycam node: topic names, QoS, parameters, message conversions.
+
+Everything that touches rclpy or message types and is needed by more than one node lives here,
+so that nodes stay thin adapters over the pure cores. See docs/INTERFACES.md for the contract.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Quaternion, Vector3
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from flycam_agent.geometry import FloatArray
+from flycam_agent.scenario import Scenario, from_mapping
+
+__all__ = [
+    "GROUND_TRUTH_TOPIC",
+    "LATCHED_QOS",
+    "READY_TOPIC",
+    "RECORDER_QOS",
+    "STEP_ACK_TOPIC",
+    "STREAM_QOS",
+    "InputError",
+    "agent_id_from_namespace",
+    "declare_scenario",
+    "drone_namespace",
+    "drone_topic",
+    "finite_vector",
+    "point_msg",
+    "quaternion_msg",
+    "stamp_of_step",
+    "step_of_stamp",
+    "vector3_msg",
+]
+
+GROUND_TRUTH_TOPIC = "/flycam/ground_truth"
+STEP_ACK_TOPIC = "/flycam/step_ack"
+READY_TOPIC = "/flycam/ready"
+
+# Per-drone topic suffixes (docs/INTERFACES.md).
+IMAGE = "camera/image_raw"
+CAMERA_INFO = "camera/camera_info"
+PROJECTION = "camera/projection"
+MOUNTING = "camera/mounting"
+ODOM = "odom"
+NEIGHBOURS = "neighbours"
+PREDICTED = "velocity/predicted"
+CONSENSUS = "velocity/consensus"
+DETECTION = "detection"
+GOAL = "goal"
+
+STREAM_QOS = QoSProfile(
+    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+)
+"""Every per-step topic between world and agents."""
+
+RECORDER_QOS = QoSProfile(
+    depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+    history=HistoryPolicy.KEEP_LAST,
+)
+"""The recorder's subscriptions: deep enough never to be the one that drops (lockstep waits for it)."""
+
+LATCHED_QOS = QoSProfile(
+    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+"""Once-only facts: the camera mounting, the ready handshake."""
+
+_NAMESPACE_RE = re.compile(r"^/fc([1-9][0-9]*)$")
+
+
+class InputError(ValueError):
+    """A received message is unusable (NaN, wrong encoding, wrong sender or step); one line."""
+
+
+def drone_namespace(agent_id: int) -> str:
+    """``/fc<i>`` for drone ``agent_id``."""
+    return f"/fc{agent_id}"
+
+
+def drone_topic(agent_id: int, suffix: str) -> str:
+    """Absolute topic name of drone ``agent_id``, e.g. ``drone_topic(3, GOAL) == "/fc3/goal"``."""
+    return f"{drone_namespace(agent_id)}/{suffix}"
+
+
+def agent_id_from_namespace(namespace: str) -> int:
+    """The drone id of a node namespace ``/fc<i>`` (i >= 1); ValueError otherwise."""
+    match = _NAMESPACE_RE.match(namespace)
+    if match is None:
+        raise ValueError(
+            f"agent namespace {namespace!r} is not /fc<i> with i >= 1: start the agent with --ros-args -r __ns:=/fc3"
+        )
+    return int(match.group(1))
+
+
+def _ros_type(python_type: type) -> int:
+    return {
+        int: ParameterType.PARAMETER_INTEGER,
+        float: ParameterType.PARAMETER_DOUBLE,
+        str: ParameterType.PARAMETER_STRING,
+        bool: ParameterType.PARAMETER_BOOL,
+    }[python_type]
+
+
+def declare_scenario(node: Node) -> Scenario:
+    """Declare every :class:`Scenario` field as a typed parameter with its default and read them.
+
+    The values come from the scenario params file (``--params-file``, shared under ``/**``).
+    Raises :class:`ScenarioError` with one line on a bad value.
+    """
+    from flycam_agent.scenario import _FIELD_TYPES  # the one table of field types
+
+    values: dict[str, Any] = {}
+    defaults = Scenario()
+    for field in dataclasses.fields(Scenario):
+        python_type = _FIELD_TYPES[field.name]
+        descriptor = ParameterDescriptor(
+            name=field.name, type=_ros_type(python_type), description=f"scenario value {field.name} (see Scenario)",
+            dynamic_typing=python_type is float,  # YAML writes 15 for 15.0
+        )
+        param = node.declare_parameter(field.name, getattr(defaults, field.name), descriptor)
+        values[field.name] = param.value
+    return from_mapping(values, source=f"parameters of {node.get_fully_qualified_name()}")
+
+
+def stamp_of_step(step: int, control_period: float) -> Time:
+    """Sim time of step k: exactly ``k * dk`` in integer nanoseconds."""
+    nanoseconds = step * round(control_period * 1e9)
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def step_of_stamp(stamp: Time, control_period: float) -> int:
+    """Step index of a stamp made by :func:`stamp_of_step`."""
+    return round((stamp.sec * 1_000_000_000 + stamp.nanosec) / round(control_period * 1e9))
+
+
+def vector3_msg(values: FloatArray | Sequence[float]) -> Vector3:
+    x, y, z = (float(v) for v in values)
+    return Vector3(x=x, y=y, z=z)
+
+
+def point_msg(values: FloatArray | Sequence[float]) -> Point:
+    x, y, z = (float(v) for v in values)
+    return Point(x=x, y=y, z=z)
+
+
+def quaternion_msg(q_xyzw: FloatArray | Sequence[float]) -> Quaternion:
+    x, y, z, w = (float(v) for v in q_xyzw)
+    return Quaternion(x=x, y=y, z=z, w=w)
+
+
+def finite_vector(msg: Any, what: str, fields: str = "xyz") -> FloatArray:
+    """numpy array of a Vector3/Point/Quaternion message; :class:`InputError` on NaN or inf."""
+    values = np.array([float(getattr(msg, name)) for name in fields])
+    if not all(math.isfinite(v) for v in values):
+        raise InputError(f"{what} holds a non-finite value {tuple(values)}")
+    return values
