@@ -17,7 +17,9 @@ CHECKER_PX = 10
 CENTROID_TOL_PX = 0.5
 
 
-def checkerboard(height: int = W, width: int = W, a: tuple[int, int, int] = GREY, b: tuple[int, int, int] = GREEN):
+def checkerboard(
+    height: int = W, width: int = W, a: tuple[int, int, int] = GREY, b: tuple[int, int, int] = GREEN
+) -> np.ndarray:
     rows, cols = np.mgrid[0:height, 0:width]
     board = ((rows // CHECKER_PX + cols // CHECKER_PX) % 2).astype(bool)
     img = np.empty((height, width, 3), dtype=np.uint8)
@@ -26,7 +28,9 @@ def checkerboard(height: int = W, width: int = W, a: tuple[int, int, int] = GREY
     return img
 
 
-def draw_disc(img: np.ndarray, x0: float, y0: float, radius: float, rgb=(255, 0, 0)) -> np.ndarray:
+def draw_disc(
+    img: np.ndarray, x0: float, y0: float, radius: float, rgb: tuple[int, int, int] = (255, 0, 0)
+) -> np.ndarray:
     """Paint the pixels whose centres are within ``radius`` of (x0, y0) [image px, origin top-left corner]."""
     rows, cols = np.mgrid[0 : img.shape[0], 0 : img.shape[1]]
     inside = (cols + 0.5 - x0) ** 2 + (rows + 0.5 - y0) ** 2 <= radius**2
@@ -79,6 +83,7 @@ def test_disc_centred_outside_the_image_still_detected_when_partly_visible() -> 
     assert det.v == pytest.approx(y0 - offset - W / 2, abs=CENTROID_TOL_PX)
     assert det.v < W / 2
     assert det.u == pytest.approx(0.0, abs=CENTROID_TOL_PX)
+    assert det.pixel_count == pytest.approx(area, rel=0.1)
 
 
 def test_shaded_red_is_found_and_ground_colours_are_not() -> None:

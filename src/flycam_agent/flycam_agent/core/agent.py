@@ -269,6 +269,11 @@ class FlyingCamera:
         return self._neighbour_ids
 
     @property
+    def camera_mounting(self) -> FloatArray:
+        """R_c (3x3), optical to body."""
+        return self._camera_mounting.copy()
+
+    @property
     def next_step(self) -> int:
         """The step index the next call must carry."""
         return self._step
