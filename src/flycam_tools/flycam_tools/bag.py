@@ -46,6 +46,8 @@ __all__ = [
     "DETECTION_TYPE",
     "GLOBAL_TOPICS",
     "GROUND_TRUTH_TOPIC",
+    "OPTIONAL_AGENT_TOPICS",
+    "OPTIONAL_GLOBAL_TOPICS",
     "SCENARIO_KEY",
     "STEP_ACK_TOPIC",
     "VERSION_KEY",
@@ -72,6 +74,8 @@ GROUND_TRUTH_TOPIC = "/flycam/ground_truth"
 CLOCK_TOPIC = "/clock"
 STEP_ACK_TOPIC = "/flycam/step_ack"
 DETECTION_SUFFIX = "detection"
+IMAGE_SUFFIX = "camera/image_raw"
+PROJECTION_SUFFIX = "camera/projection"
 SCENARIO_KEY = "flycam.scenario"
 VERSION_KEY = "flycam.version"
 WORLD_FRAME = "world"
@@ -88,7 +92,7 @@ GLOBAL_TOPICS: dict[str, str] = {
 """Global topics of a run and their types."""
 
 AGENT_TOPICS: dict[str, str] = {
-    "camera/image_raw": "sensor_msgs/msg/Image",
+    IMAGE_SUFFIX: "sensor_msgs/msg/Image",
     "camera/camera_info": "sensor_msgs/msg/CameraInfo",
     "odom": "nav_msgs/msg/Odometry",
     "neighbours": "flycam_msgs/msg/NeighbourReadings",
@@ -98,6 +102,15 @@ AGENT_TOPICS: dict[str, str] = {
     "goal": "flycam_msgs/msg/Goal",
 }
 """Per-drone topics, relative to the namespace ``/fc<i>``, and their types."""
+
+OPTIONAL_GLOBAL_TOPICS: dict[str, str] = {"/flycam/ready": "flycam_msgs/msg/StepAck"}
+OPTIONAL_AGENT_TOPICS: dict[str, str] = {
+    PROJECTION_SUFFIX: DETECTION_TYPE,
+    "camera/mounting": "geometry_msgs/msg/TransformStamped",
+}
+"""Topics of docs/INTERFACES.md a run may lack: type-checked when present, never reported missing."""
+ALTERNATIVE_SUFFIXES: dict[str, str] = {IMAGE_SUFFIX: PROJECTION_SUFFIX}
+"""A drone's images count as present when the simulation's projection mode published projections instead."""
 
 _AGENT_TOPIC_RE = re.compile(r"^/fc(\d+)/(.+)$")
 
@@ -133,10 +146,31 @@ def expected_topics(agent_ids: Iterable[int]) -> dict[str, str]:
 
 
 def _expected_type(topic: str) -> str | None:
-    if topic in GLOBAL_TOPICS:
-        return GLOBAL_TOPICS[topic]
+    """The type a known topic (expected or optional) must have; None for a topic flycam does not define."""
+    if topic in GLOBAL_TOPICS or topic in OPTIONAL_GLOBAL_TOPICS:
+        return {**GLOBAL_TOPICS, **OPTIONAL_GLOBAL_TOPICS}[topic]
     match = _AGENT_TOPIC_RE.match(topic)
-    return AGENT_TOPICS.get(match.group(2)) if match else None
+    if match is None:
+        return None
+    return {**AGENT_TOPICS, **OPTIONAL_AGENT_TOPICS}.get(match.group(2))
+
+
+def _is_detection_topic(topic: str) -> bool:
+    match = _AGENT_TOPIC_RE.match(topic)
+    return match is not None and match.group(2) == DETECTION_SUFFIX
+
+
+def _missing_topics(agents: Iterable[int], counts: Mapping[str, int]) -> tuple[str, ...]:
+    missing = []
+    for topic in expected_topics(agents):
+        if counts.get(topic, 0) > 0:
+            continue
+        match = _AGENT_TOPIC_RE.match(topic)
+        alternative = ALTERNATIVE_SUFFIXES.get(match.group(2)) if match else None
+        if match and alternative and counts.get(f"/fc{match.group(1)}/{alternative}", 0) > 0:
+            continue
+        missing.append(topic)
+    return tuple(sorted(missing))
 
 
 def _msg_dir_candidates() -> list[Path]:
@@ -193,7 +227,8 @@ class RunRecord:
         message_counts: messages per topic (every topic in the bag, zero counts included).
         topic_types: message type per topic.
         custom_data: the rosbag2 metadata ``custom_data`` (empty for a bare .mcap file).
-        missing_topics: topics of :func:`expected_topics` (for the agents found) with no message, sorted.
+        missing_topics: topics of :func:`expected_topics` (for the agents found) with no message, sorted
+            (``camera/image_raw`` is not missing when the drone has ``camera/projection`` messages).
     """
 
     path: Path
@@ -414,9 +449,7 @@ def read_run(path: str | os.PathLike[str]) -> RunRecord:
                 counts[conn.topic] = counts.get(conn.topic, 0) + int(conn.msgcount)
                 types[conn.topic] = conn.msgtype
             custom = dict(reader.storage.metadata.custom or {})
-            wanted = [
-                c for c in connections if c.topic == GROUND_TRUTH_TOPIC or _expected_type(c.topic) == DETECTION_TYPE
-            ]
+            wanted = [c for c in connections if c.topic == GROUND_TRUTH_TOPIC or _is_detection_topic(c.topic)]
             if wanted:
                 for conn, _timestamp, raw in reader.messages(connections=wanted):
                     try:
@@ -440,7 +473,7 @@ def read_run(path: str | os.PathLike[str]) -> RunRecord:
         agents = tuple(int(i) for i in det.agent_ids)
     else:
         agents = _agents_from_topics(counts)
-    missing = tuple(sorted(t for t in expected_topics(agents) if counts.get(t, 0) == 0))
+    missing = _missing_topics(agents, counts)
     return RunRecord(
         path=bag,
         ground_truth=gt,
@@ -518,6 +551,11 @@ class RunWriter:
             raise BagError(f"{self.path}: cannot add topic {topic}: {err}") from err
         self._connections[topic] = conn
         return conn
+
+    def add_topics(self, topics: Mapping[str, str]) -> None:
+        """Register several topics (topic -> type) up front, e.g. ``expected_topics(agent_ids)``."""
+        for topic, msgtype in topics.items():
+            self.add_topic(topic, msgtype)
 
     def write_raw(self, topic: str, msgtype: str, data: bytes | memoryview, *, timestamp_ns: int) -> None:
         """Write one CDR-serialized message received at ``timestamp_ns`` [ns, sim time]."""

@@ -105,7 +105,9 @@ def _figures(record: RunRecord, out: Path, series: dict[str, list[Any]]) -> list
         written.append(plot_speeds(gt.steps, drones, target, out / "speeds.png", title=f"Speeds: {name}"))
         if fe is not None and cd is not None:
             written.append(plot_formation(gt.steps, fe, cd, out / "formation.png", title=f"Formation: {name}"))
-        written.append(plot_top_view(gt, out / "top_view.png", title=f"Top view: {name}"))
+        written.append(
+            plot_top_view(gt, out / "top_view.png", view_ratio=as_array("view_ratio"), title=f"Top view: {name}")
+        )
     return [p.name for p in written]
 
 

@@ -29,6 +29,7 @@ __all__ = [
     "GROUND_Z_M",
     "choose_view_rows",
     "footprint",
+    "ground_hit",
     "plot_formation",
     "plot_ratios",
     "plot_speeds",
@@ -38,7 +39,11 @@ __all__ = [
 DPI = 120
 WIDE_FIGSIZE_IN = (8.0, 4.0)
 TALL_FIGSIZE_IN = (8.0, 6.0)
-TOP_VIEW_FIGSIZE_IN = (9.0, 7.5)
+TOP_VIEW_WIDTH_IN = 13.0
+TOP_VIEW_MAIN_WIDTH_IN = 10.5  # the rest is the legend
+TOP_VIEW_ROW_IN = 3.6  # height of the row of per-step panels
+TOP_VIEW_TITLE_IN = 0.6
+TOP_VIEW_ASPECT_RANGE = (0.3, 0.65)  # height/width of the path panel; data limits are padded to it
 RATIO_YLIM = (0.0, 1.05)
 GROUND_Z_M = 0.0
 """Height [m, world] of the ground plane the footprints are drawn on."""
@@ -50,6 +55,10 @@ TOP_VIEW_MARGIN_M = 5.0
 FOOTPRINT_ALPHA = 0.12
 MIN_DOWNWARD = 1e-6  # a ray must point down by at least this (z of a unit-ish direction) to hit the ground
 LEGEND_FONTSIZE = "small"
+SMOOTH_MIN_STEPS = 400
+"""Ratio plots of longer runs also show a moving mean (the raw 1/N steps blur into a band)."""
+SMOOTH_WINDOW_STEPS = 25  # 1 s at dk = 0.04 s
+RAW_ALPHA = 0.35
 MAX_LEGEND_DRONES = 12
 
 
@@ -71,6 +80,16 @@ def _stats_label(name: str, series: FloatArray) -> str:
     return f"{name} (mean {np.nanmean(series):.3f}, min {np.nanmin(series):.3f})"
 
 
+def _moving_mean(values: FloatArray, window: int) -> FloatArray:
+    """Centred moving mean over ``window`` samples (shorter at the ends), NaN-aware."""
+    valid = np.isfinite(values)
+    kernel = np.ones(window)
+    total = np.convolve(np.where(valid, values, 0.0), kernel, mode="same")
+    count = np.convolve(valid.astype(float), kernel, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.asarray(total / count, dtype=float)
+
+
 def plot_ratios(
     steps: IntArray,
     ratios: Mapping[str, FloatArray | None],
@@ -82,22 +101,44 @@ def plot_ratios(
     fig = _new_figure(WIDE_FIGSIZE_IN)
     ax = fig.add_subplot()
     styles = ("-", "--", ":", "-.")
+    long_run = len(steps) > SMOOTH_MIN_STEPS
     drawn = 0
     for name, series in ratios.items():
         if series is None:
             continue
         values = np.asarray(series, dtype=float)
-        ax.step(steps, values, where="post", linestyle=styles[drawn % len(styles)], label=_stats_label(name, values))
+        colour = f"C{drawn}"
+        zorder = 3 + len(ratios) - drawn  # the first series on top
+        ax.step(  # each value holds from its step to the next; the last one for one step
+            np.append(steps, steps[-1] + 1),
+            np.append(values, values[-1]),
+            where="post",
+            color=colour,
+            linestyle=styles[drawn % len(styles)],
+            linewidth=0.6 if long_run else 1.5,
+            alpha=RAW_ALPHA if long_run else 1.0,
+            zorder=zorder,
+            label=_stats_label(name, values),
+        )
+        if long_run:  # thousands of 1/N jumps blur into a band: add a 1 s moving mean on top
+            ax.plot(
+                steps,
+                _moving_mean(values, SMOOTH_WINDOW_STEPS),
+                color=colour,
+                linewidth=1.8,
+                zorder=zorder + len(ratios),
+                label=f"{name}, {SMOOTH_WINDOW_STEPS}-step moving mean",
+            )
         drawn += 1
     ax.axhline(1.0, color="0.6", linewidth=0.8, zorder=0)
     ax.set_ylim(*RATIO_YLIM)
-    ax.set_xlim(float(steps[0]), float(max(steps[-1], steps[0] + 1)))
+    ax.set_xlim(float(steps[0]), float(steps[-1] + 1))
     ax.set_xlabel("step k (dk = 0.04 s)")
     ax.set_ylabel("ratio of cameras [-]")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    if drawn:
-        ax.legend(loc="lower left", fontsize=LEGEND_FONTSIZE)
+    if drawn:  # below the axes, so it never hides a dip of the curves
+        fig.legend(loc="outside lower center", ncols=min(drawn, 2), fontsize=LEGEND_FONTSIZE)
     return _save(fig, path)
 
 
@@ -167,6 +208,7 @@ def footprint(
     ``camera_rotation``) is cut with the plane z = ``ground_z``; rays that point above the
     horizon, or meet the ground farther than ``max_range`` horizontally, end at
     ``max_range``. Exact for a camera looking down at the ground (a quadrilateral).
+    Shape (0, 2) when no part of the image sees the ground.
     """
     half_w, half_h = width / 2.0, height / 2.0
     corners = np.array([[-half_w, -half_h], [half_w, -half_h], [half_w, half_h], [-half_w, half_h]])
@@ -178,14 +220,9 @@ def footprint(
     )
     rays_cam = np.column_stack([border / focal_px, np.ones(len(border))])
     rays = rays_cam @ np.asarray(camera_rotation, dtype=float).T  # (M, 3) world directions
-    centre = np.asarray(camera_position, dtype=float)
-    out = np.empty((len(rays), 2))
-    for j, ray in enumerate(rays):
-        horizontal = float(np.hypot(ray[0], ray[1]))
-        t_far = max_range / horizontal if horizontal > 0 else np.inf
-        t = (ground_z - centre[2]) / ray[2] if ray[2] < -MIN_DOWNWARD else np.inf
-        t = min(t, t_far) if t > 0 else t_far
-        out[j] = centre[:2] + t * ray[:2] if np.isfinite(t) else centre[:2]
+    if not np.any(rays[:, 2] < -MIN_DOWNWARD):
+        return np.empty((0, 2))  # the camera sees no ground at all
+    out = np.array([ground_hit(camera_position, ray, ground_z=ground_z, max_range=max_range) for ray in rays])
     return np.vstack([out, out[:1]])
 
 
@@ -198,25 +235,85 @@ def choose_view_rows(n_steps: int, n_views: int = N_VIEW_STEPS) -> list[int]:
     return sorted({round(x) for x in np.linspace(0, n_steps - 1, n_views)})
 
 
-def _draw_views(ax: Axes, gt: GroundTruthSeries, rows: Sequence[int], colours: Sequence[object]) -> None:
-    for row in rows:
-        target = gt.target_position[row]
-        for i in range(gt.n_agents):
-            poly = footprint(gt.drone_position[row, i], gt.camera_rotation[row, i], gt.focal_px, gt.width, gt.height)
-            ax.fill(poly[:, 0], poly[:, 1], color=colours[i], alpha=FOOTPRINT_ALPHA, linewidth=0)
-            ax.plot(poly[:, 0], poly[:, 1], color=colours[i], linewidth=0.6, alpha=0.7)
-            pos = gt.drone_position[row, i]
-            ax.plot([pos[0], target[0]], [pos[1], target[1]], color=colours[i], linewidth=0.5, linestyle=":")
-            ax.plot(pos[0], pos[1], marker="o", markersize=4, color=colours[i])
-        ax.plot(target[0], target[1], marker="*", markersize=11, color="black", zorder=5)
+def ground_hit(
+    position: FloatArray,
+    direction: FloatArray,
+    *,
+    ground_z: float = GROUND_Z_M,
+    max_range: float = FOOTPRINT_MAX_RANGE_M,
+) -> FloatArray:
+    """Where the ray from ``position`` [m] along ``direction`` (world) meets z = ``ground_z``: xy [m, world].
+
+    A ray that does not point down, or meets the ground farther than ``max_range``
+    horizontally, ends at that horizontal range; a vertical ray that never meets it ends at ``position``.
+    """
+    pos, d = np.asarray(position, dtype=float), np.asarray(direction, dtype=float)
+    horizontal = float(np.hypot(d[0], d[1]))
+    t_far = max_range / horizontal if horizontal > 0 else np.inf
+    t = (ground_z - pos[2]) / d[2] if d[2] < -MIN_DOWNWARD else np.inf
+    t = min(t, t_far) if t > 0 else t_far
+    return np.asarray(pos[:2] + t * d[:2], dtype=float) if np.isfinite(t) else np.asarray(pos[:2], dtype=float)
+
+
+def _draw_rays(ax: Axes, gt: GroundTruthSeries, row: int, colours: Sequence[object]) -> None:
+    """Drone markers and optical-axis view rays (drone -> where the optical axis meets the ground)."""
+    for i in range(gt.n_agents):
+        pos = gt.drone_position[row, i]
+        hit = ground_hit(pos, gt.camera_rotation[row, i][:, 2])
+        ax.plot([pos[0], hit[0]], [pos[1], hit[1]], color=colours[i], linewidth=0.9, linestyle="--")
+        ax.plot(
+            pos[0], pos[1], marker="o", markersize=5, color=colours[i], markeredgecolor="black", markeredgewidth=0.5
+        )
+
+
+def _draw_target(ax: Axes, gt: GroundTruthSeries, row: int, *, label: bool) -> None:
+    target = gt.target_position[row]
+    ax.plot(target[0], target[1], marker="*", markersize=13, color="gold", markeredgecolor="black", zorder=5)
+    if label:
         ax.annotate(
             f"k={int(gt.steps[row])}",
             (target[0], target[1]),
             textcoords="offset points",
-            xytext=(6, 6),
+            xytext=(0, 9),
+            ha="center",
             fontsize="small",
             fontweight="bold",
         )
+
+
+def _step_panel(ax: Axes, gt: GroundTruthSeries, row: int, colours: Sequence[object], ratio: FloatArray | None) -> None:
+    """Footprints, view rays and target at one step, zoomed on the formation."""
+    for i in range(gt.n_agents):
+        poly = footprint(gt.drone_position[row, i], gt.camera_rotation[row, i], gt.focal_px, gt.width, gt.height)
+        if poly.size == 0:
+            continue
+        ax.fill(poly[:, 0], poly[:, 1], color=colours[i], alpha=FOOTPRINT_ALPHA, linewidth=0)
+        ax.plot(poly[:, 0], poly[:, 1], color=colours[i], linewidth=0.8)
+    _draw_rays(ax, gt, row, colours)
+    _draw_target(ax, gt, row, label=False)
+    xy = np.vstack([gt.drone_position[row, :, :2], gt.target_position[row, :2]])
+    centre = (xy.min(axis=0) + xy.max(axis=0)) / 2.0
+    half = float(np.max(xy.max(axis=0) - xy.min(axis=0))) / 2.0 + TOP_VIEW_MARGIN_M
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_aspect("equal", adjustable="box")
+    ratio_text = "" if ratio is None else f", r = {ratio[row]:.2f}"
+    ax.set_title(f"k = {int(gt.steps[row])} (t = {gt.time[row]:.2f} s){ratio_text}", fontsize="medium")
+    ax.set_xlabel("x (east) [m]")
+    ax.grid(True, alpha=0.3)
+
+
+def _pad_to_aspect(
+    lo: FloatArray, hi: FloatArray, aspect_range: tuple[float, float]
+) -> tuple[FloatArray, FloatArray, float]:
+    """Grow the box [lo, hi] (xy [m]) symmetrically so that height/width lies in ``aspect_range``."""
+    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    width, height = float(hi[0] - lo[0]), float(hi[1] - lo[1])
+    aspect = min(max(height / width, aspect_range[0]), aspect_range[1])
+    centre = (lo + hi) / 2.0
+    width, height = max(width, height / aspect), max(height, width * aspect)
+    half = np.array([width, height]) / 2.0
+    return centre - half, centre + half, height / width
 
 
 def plot_top_view(
@@ -224,32 +321,47 @@ def plot_top_view(
     path: str | os.PathLike[str],
     *,
     n_views: int = N_VIEW_STEPS,
+    view_ratio: FloatArray | None = None,
     title: str = "Top view",
 ) -> Path:
-    """Target path, drone paths and, at ``n_views`` steps, camera ground footprints (world xy [m])."""
-    fig = _new_figure(TOP_VIEW_FIGSIZE_IN)
-    ax = fig.add_subplot()
+    """Top view, world xy [m], equal aspect (cf. paper Fig. 8).
+
+    Upper panel: target path, drone paths, and at ``n_views`` steps the drones and their
+    optical-axis view rays. Lower row: one panel per such step with the cameras' ground
+    footprints (z = 0). ``view_ratio`` (K,), if given, is quoted in the panel titles.
+    """
+    rows = choose_view_rows(gt.n_steps, n_views)
+    xy = np.concatenate([gt.drone_position[:, :, :2].reshape(-1, 2), gt.target_position[:, :2]])
+    lo, hi = xy.min(axis=0) - TOP_VIEW_MARGIN_M, xy.max(axis=0) + TOP_VIEW_MARGIN_M
+    lo, hi, aspect = _pad_to_aspect(lo, hi, TOP_VIEW_ASPECT_RANGE)
+    main_height = TOP_VIEW_MAIN_WIDTH_IN * aspect
+    fig = _new_figure((TOP_VIEW_WIDTH_IN, main_height + TOP_VIEW_ROW_IN + TOP_VIEW_TITLE_IN))
+    grid = fig.add_gridspec(2, len(rows), height_ratios=(main_height, TOP_VIEW_ROW_IN))
+    main = fig.add_subplot(grid[0, :])
     cmap = "tab10" if gt.n_agents <= 10 else "tab20"
     colour_map = matplotlib.colormaps[cmap]
     colours = [colour_map(i % colour_map.N) for i in range(gt.n_agents)]
-    rows = choose_view_rows(gt.n_steps, n_views)
-    _draw_views(ax, gt, rows, colours)
     for i, agent in enumerate(gt.agent_ids):
         label = f"drone {int(agent)}" if gt.n_agents <= MAX_LEGEND_DRONES else None
-        ax.plot(gt.drone_position[:, i, 0], gt.drone_position[:, i, 1], color=colours[i], linewidth=1.2, label=label)
-    ax.plot(gt.target_position[:, 0], gt.target_position[:, 1], color="black", linewidth=2.2, label="target")
-    ax.plot([], [], color="0.5", alpha=0.5, linewidth=6, label="camera footprints")
-    ax.plot([], [], color="0.3", linestyle=":", linewidth=0.8, label="drone to target")
-    margin = TOP_VIEW_MARGIN_M
-    xy = np.concatenate([gt.drone_position[:, :, :2].reshape(-1, 2), gt.target_position[:, :2]])
-    lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x (east) [m]")
-    ax.set_ylabel("y (north) [m]")
-    steps_text = ", ".join(str(int(gt.steps[r])) for r in rows)
-    ax.set_title(f"{title}\n(footprints on z = {GROUND_Z_M:g} m at k = {steps_text})")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=LEGEND_FONTSIZE)
+        main.plot(gt.drone_position[:, i, 0], gt.drone_position[:, i, 1], color=colours[i], linewidth=1.2, label=label)
+    main.plot(gt.target_position[:, 0], gt.target_position[:, 1], color="black", linewidth=2.2, label="target")
+    for row in rows:
+        _draw_rays(main, gt, row, colours)
+        _draw_target(main, gt, row, label=True)
+    main.plot([], [], color="0.3", linestyle="--", linewidth=0.9, label="optical axis to ground")
+    main.plot([], [], color="0.5", alpha=0.4, linewidth=6, label="camera footprint (below)")
+    main.set_xlim(lo[0], hi[0])
+    main.set_ylim(lo[1], hi[1])
+    main.set_aspect("equal", adjustable="box")
+    main.set_xlabel("x (east) [m]")
+    main.set_ylabel("y (north) [m]")
+    main.set_title(title)
+    main.grid(True, alpha=0.3)
+    handles, labels = main.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside right upper", fontsize=LEGEND_FONTSIZE)
+    for col, row in enumerate(rows):
+        panel = fig.add_subplot(grid[1, col])
+        _step_panel(panel, gt, row, colours, view_ratio)
+        if col == 0:
+            panel.set_ylabel("y (north) [m]")
     return _save(fig, path)
