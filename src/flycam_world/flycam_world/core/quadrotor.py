@@ -184,11 +184,6 @@ class Quadrotor:
             angular_velocity=rotation.T @ np.array(ang, dtype=float),
         )
 
-    def orientation_xyzw(self) -> FloatArray:
-        """Attitude quaternion (x, y, z, w), body to world, as pybullet reports it."""
-        _, quat = p.getBasePositionAndOrientation(self.body_id, physicsClientId=self.client_id)
-        return np.array(quat, dtype=float)
-
     def apply_control(
         self, setpoint_position: FloatArray, setpoint: TrackingSetpoint, wind_force: FloatArray, time_step: float
     ) -> None:

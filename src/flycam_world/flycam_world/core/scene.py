@@ -234,9 +234,9 @@ class GroundTruth:
         target_velocity: [m/s], world frame, (3,).
         agent_ids: ids 1..N.
         drone_positions: centres of mass [m], world frame, (N, 3).
-        drone_orientations: quaternions (x, y, z, w), body to world, (N, 4).
+        drone_orientations: quaternions (x, y, z, w), body to world, w >= 0, (N, 4).
         drone_velocities: [m/s], world frame, (N, 3).
-        camera_orientations: quaternions (x, y, z, w), optical to world, (N, 4).
+        camera_orientations: quaternions (x, y, z, w), optical to world, w >= 0, (N, 4).
         camera_rotations: optical-to-world rotation matrices, (N, 3, 3).
         odom_origins: odometry origins (take-off points) [m], world frame, (N, 3).
         focal_length_px: pinhole focal length [px].
@@ -548,7 +548,7 @@ class World:
             target_velocity=self.trajectory.velocity[k].copy(),
             agent_ids=ids,
             drone_positions=np.array([states[i].position for i in ids]),
-            drone_orientations=np.array([self._drones[i].orientation_xyzw() for i in ids]),
+            drone_orientations=np.array([matrix_to_quat(states[i].rotation) for i in ids]),
             drone_velocities=np.array([states[i].velocity for i in ids]),
             camera_orientations=np.array([matrix_to_quat(r) for r in cam_rotations]),
             camera_rotations=np.array(cam_rotations),

@@ -45,7 +45,7 @@ class Odometry:
 
     Attributes:
         position: [m], the drone's odometry frame (origin at take-off, ENU axes), shape (3,).
-        orientation: quaternion (x, y, z, w), body to world (ENU), shape (4,).
+        orientation: quaternion (x, y, z, w), body to world (ENU), w >= 0, shape (4,).
         linear_velocity: [m/s], ENU axes, shape (3,).
         angular_velocity: [rad/s], body frame, shape (3,).
     """
