@@ -22,6 +22,8 @@ setup(
     entry_points={
         "console_scripts": [
             "flycam-sim = flycam_tools.sim:main",
+            "flycam-scenario = flycam_tools.cli:main",
+            "flycam-recorder = flycam_tools.recorder:main",
             "flycam-judge = flycam_tools.judge:main",
         ],
     },

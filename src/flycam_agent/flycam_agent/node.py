@@ -24,7 +24,6 @@ import rclpy
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
@@ -352,9 +351,7 @@ def main(args: list[str] | None = None) -> int:
     node: AgentNode | None = None
     try:
         node = AgentNode()
-        executor = EventsExecutor()
-        executor.add_node(node)
-        executor.spin()
+        ros_io.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as err:  # ScenarioError, bad namespace: one line, no traceback

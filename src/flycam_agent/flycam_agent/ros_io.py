@@ -13,9 +13,11 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Quaternion, Vector3
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -37,6 +39,7 @@ __all__ = [
     "finite_vector",
     "point_msg",
     "quaternion_msg",
+    "spin",
     "stamp_of_step",
     "step_of_stamp",
     "vector3_msg",
@@ -165,3 +168,23 @@ def finite_vector(msg: Any, what: str, fields: str = "xyz") -> FloatArray:
     if not all(math.isfinite(v) for v in values):
         raise InputError(f"{what} holds a non-finite value {tuple(values)}")
     return values
+
+
+SPIN_POLL_S = 0.2
+
+
+def spin(*nodes: Node) -> None:
+    """Spin ``nodes`` with the EventsExecutor (the fastest here) until the context shuts down.
+
+    ``EventsExecutor.spin()`` of these wheels busy-loops forever after SIGINT/SIGTERM (measured),
+    so it is driven by ``spin_once`` with a timeout: a signal then ends the loop within 0.2 s and
+    raises KeyboardInterrupt or ExternalShutdownException in the caller as usual.
+    """
+    executor = EventsExecutor()
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_POLL_S)
+    finally:
+        executor.shutdown()

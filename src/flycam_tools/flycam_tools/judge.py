@@ -196,6 +196,10 @@ def _parser() -> argparse.ArgumentParser:
         f"e.g. runs/lt6 -> runs/lt6{OUTPUT_SUFFIX})",
     )
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument(
+        "--summary", default=None, metavar="FILE",
+        help="also write FILE (summary.json): the summary keys and the scenario, as flycam-sim writes them",
+    )
     return parser
 
 
@@ -208,6 +212,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FlycamError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return EXIT_ERROR
+    if args.summary is not None:
+        summary = {key: report[key] for key in SUMMARY_KEYS}
+        summary["scenario"] = report.get("scenario")
+        try:
+            Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        except OSError as err:
+            print(f"{PROG}: error: cannot write {args.summary}: {err.strerror}", file=sys.stderr)
+            return EXIT_ERROR
     print(text_summary(report, out))
     return EXIT_OK
 

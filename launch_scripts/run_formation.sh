@@ -1,0 +1,135 @@
+#!/usr/bin/env bash
+# flycam formation run: the world, the recorder and N flying-camera processes, one log each.
+#
+# Usage: launch_scripts/run_formation.sh [options]
+#   --scenario FILE|lt|st|t1|t2   scenario params YAML or preset (default lt)
+#   --trajectory LT|ST|T1|T2|FILE --n N --seed S --camera rendered|projection
+#   --heading goal|velocity|hold  --set name=value (repeatable)
+#   --lockstep | --free-running   world waits for every goal and the recorder (default) or runs at 25 Hz
+#   --world pybullet|kinematic    which world implementation (default pybullet)
+#   --out DIR                     output directory (default runs/<date-time>)
+#   --start-timeout SEC           give up if not all processes are matched by then (default 120)
+#
+# Writes DIR/scenario.yaml, DIR/bag/ (rosbag2 MCAP), DIR/logs/<process>.log, DIR/judge/ and
+# DIR/summary.json (the judge's report of the bag). Every child's PID is kept; all of them are
+# stopped on exit, also on Ctrl-C or SIGTERM. Exit status: 0 on a complete run, 2 on a bad
+# option or scenario, 1 when a process failed.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+# shellcheck source=env.sh
+source "$ROOT/launch_scripts/env.sh"
+
+usage() { sed -n '2,18p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+die() { echo "run_formation: error: $*" >&2; exit 2; }
+
+scenario_args=()
+out=""
+mode=""
+world_impl="pybullet"
+start_timeout=120
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --scenario|--trajectory|--n|--seed|--camera|--heading|--set)
+      [ $# -ge 2 ] || die "$1 needs a value"; scenario_args+=("$1" "$2"); shift 2 ;;
+    --out) [ $# -ge 2 ] || die "--out needs a value"; out="$2"; shift 2 ;;
+    --lockstep) mode="true"; shift ;;
+    --free-running) mode="false"; shift ;;
+    --world) [ $# -ge 2 ] || die "--world needs a value"; world_impl="$2"; shift 2 ;;
+    --start-timeout) [ $# -ge 2 ] || die "--start-timeout needs a value"; start_timeout="$2"; shift 2 ;;
+    -h|--help) usage; exit 0 ;;
+    *) die "unknown option $1 (see --help)" ;;
+  esac
+done
+[ -n "$mode" ] && scenario_args+=(--set "lockstep=$mode")
+case "$world_impl" in
+  pybullet) world_module="flycam_world.node" ;;
+  kinematic) world_module="flycam_world.kinematic_node" ;;
+  *) die "--world must be pybullet or kinematic, got $world_impl" ;;
+esac
+[ -n "$out" ] || out="$ROOT/runs/$(date +%Y%m%d-%H%M%S)"
+[ -e "$out/bag" ] && die "$out/bag exists already: choose another --out"
+mkdir -p "$out/logs"
+out="$(cd "$out" && pwd)"
+params="$out/scenario.yaml"
+
+# Validate and resolve the scenario once; every process reads the same file.
+if ! python -m flycam_tools.cli "${scenario_args[@]}" --out "$params" 2>"$out/logs/scenario.log"; then
+  cat "$out/logs/scenario.log" >&2
+  exit 2
+fi
+n="$(python -m flycam_tools.cli --scenario "$params" --get n_cameras)"
+ros=(--ros-args --params-file "$params" -p use_sim_time:=true)
+
+pids=()
+names=()
+cleanup() {
+  local status=$?
+  trap - EXIT INT TERM
+  for idx in "${!pids[@]}"; do
+    kill -INT "${pids[$idx]}" 2>/dev/null || true
+  done
+  local deadline=$((SECONDS + 10))
+  for idx in "${!pids[@]}"; do
+    while kill -0 "${pids[$idx]}" 2>/dev/null && [ $SECONDS -lt $deadline ]; do sleep 0.1; done
+    if kill -0 "${pids[$idx]}" 2>/dev/null; then
+      echo "run_formation: ${names[$idx]} (pid ${pids[$idx]}) did not stop, killing it" >&2
+      kill -KILL "${pids[$idx]}" 2>/dev/null || true
+    fi
+    wait "${pids[$idx]}" 2>/dev/null || true
+  done
+  exit "$status"
+}
+trap cleanup EXIT
+trap 'echo "run_formation: interrupted, stopping ${#pids[@]} processes" >&2; exit 130' INT TERM
+
+start() {  # start NAME CMD...: one process, its own log, PID kept
+  local name="$1"; shift
+  "$@" >"$out/logs/$name.log" 2>&1 &
+  pids+=("$!")
+  names+=("$name")
+}
+
+echo "run_formation: N=$n, domain $ROS_DOMAIN_ID, output $out"
+start recorder python -m flycam_tools.recorder --out "$out/bag" "${ros[@]}"
+for i in $(seq 1 "$n"); do
+  start "fc$i" python -m flycam_agent.node "${ros[@]}" -r "__ns:=/fc$i"
+done
+start world python -m "$world_module" "${ros[@]}" -p "start_timeout:=$start_timeout"
+world_pid="${pids[-1]}"
+
+# The world exits by itself at the end of the trajectory (or on a failure).
+set +e
+wait "$world_pid"
+world_status=$?
+set -e
+if [ "$world_status" -ne 0 ]; then
+  echo "run_formation: the world exited with status $world_status; see $out/logs/world.log" >&2
+  tail -n 5 "$out/logs/world.log" >&2 || true
+  exit 1
+fi
+
+# Stop recorder and agents (the recorder closes the bag on SIGINT), then judge the bag.
+for idx in "${!pids[@]}"; do
+  [ "${pids[$idx]}" = "$world_pid" ] || kill -INT "${pids[$idx]}" 2>/dev/null || true
+done
+failed=0
+for idx in "${!pids[@]}"; do
+  [ "${pids[$idx]}" = "$world_pid" ] && continue
+  set +e
+  wait "${pids[$idx]}"
+  rc=$?
+  set -e
+  if [ "$rc" -ne 0 ] && [ "$rc" -ne 130 ]; then
+    echo "run_formation: ${names[$idx]} exited with status $rc; see $out/logs/${names[$idx]}.log" >&2
+    failed=1
+  fi
+done
+pids=()
+names=()
+[ "$failed" -eq 0 ] || exit 1
+
+python -m flycam_tools.judge "$out/bag" --out "$out/judge" --summary "$out/summary.json" | tee "$out/logs/judge.log"
+echo "run_formation: bag $out/bag"
+echo "run_formation: logs $out/logs"
+echo "run_formation: summary $out/summary.json"

@@ -1,0 +1,201 @@
+"""The run recorder: every topic of a flycam run into a rosbag2 MCAP bag, losing nothing.
+
+Subscribes with raw CDR (``raw=True``) and a deep reliable queue to every topic of the topic
+contract (docs/INTERFACES.md) for the scenario's N and camera mode, and writes the bytes unchanged
+with rosbags. Messages are grouped by step (from their header stamp): when all ``8 N + 2``
+messages of step k are in, they are written in a fixed topic order with their sim-time stamp as
+record time, and ``/flycam/step_ack`` tells the world it may go on. So the lockstep never
+outruns the recorder, and the same run gives the same bag, byte for byte.
+
+Bag metadata (rosbag2 ``custom_data``): ``flycam.scenario`` (resolved scenario YAML) and
+``flycam.version``.
+
+    python -m flycam_tools.recorder --out DIR/bag --ros-args --params-file scenario.yaml
+"""
+
+from __future__ import annotations
+
+import argparse
+import struct
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import TransformStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
+
+import flycam_tools
+from flycam_agent import ros_io
+from flycam_agent.scenario import Scenario, scenario_to_yaml
+from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare, WorldState
+from flycam_tools.bag import RunWriter
+from flycam_tools.errors import FlycamError
+
+__all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
+
+CDR_HEADER = 4  # encapsulation bytes before the message
+STAMP = struct.Struct("<iI")  # builtin_interfaces/Time (sec int32, nanosec uint32), CDR little endian
+
+
+@dataclass(frozen=True)
+class RecordedTopic:
+    """One topic of a run: name, rclpy class, rosbags type name, whether it comes once per step."""
+
+    name: str
+    msg_class: type
+    msgtype: str
+    per_step: bool = True
+
+
+def _msgtype(cls: type) -> str:
+    module = cls.__module__.split(".")[0]
+    return f"{module}/msg/{cls.__name__}"
+
+
+def run_topics(scenario: Scenario) -> list[RecordedTopic]:
+    """Every topic of a run, in the fixed order in which a step's messages are written."""
+    topics = [RecordedTopic("/clock", Clock, _msgtype(Clock)),
+              RecordedTopic(ros_io.GROUND_TRUTH_TOPIC, WorldState, _msgtype(WorldState))]
+    camera = (ros_io.IMAGE, Image) if scenario.camera_mode == "rendered" else (ros_io.PROJECTION, Detection)
+    per_drone: list[tuple[str, type]] = [
+        camera, (ros_io.CAMERA_INFO, CameraInfo), (ros_io.ODOM, Odometry), (ros_io.NEIGHBOURS, NeighbourReadings),
+        (ros_io.PREDICTED, VelocityShare), (ros_io.CONSENSUS, VelocityShare), (ros_io.DETECTION, Detection),
+        (ros_io.GOAL, Goal),
+    ]
+    for i in range(1, scenario.n_cameras + 1):
+        topics += [RecordedTopic(ros_io.drone_topic(i, suffix), cls, _msgtype(cls)) for suffix, cls in per_drone]
+    for i in range(1, scenario.n_cameras + 1):
+        topics.append(RecordedTopic(ros_io.drone_topic(i, ros_io.MOUNTING), TransformStamped,
+                                    _msgtype(TransformStamped), per_step=False))
+    return topics
+
+
+def stamp_ns_of_cdr(data: bytes) -> int:
+    """Sim time [ns] of a CDR message whose first field is a Header (or a Time, as in Clock)."""
+    if len(data) < CDR_HEADER + STAMP.size or data[1] != 1:
+        raise ValueError("not a little-endian CDR message with a leading stamp")
+    sec, nanosec = STAMP.unpack_from(data, CDR_HEADER)
+    return sec * 1_000_000_000 + nanosec
+
+
+class RecorderNode(Node):
+    """Records a run; acknowledges each complete step on /flycam/step_ack."""
+
+    def __init__(self, output: str) -> None:
+        super().__init__("recorder")
+        self.scenario = ros_io.declare_scenario(self)
+        self.topics = run_topics(self.scenario)
+        self.per_step = [t for t in self.topics if t.per_step]
+        self.period_ns = round(self.scenario.control_period * 1e9)
+        self.writer = RunWriter(output, scenario_yaml=scenario_to_yaml(self.scenario), version=flycam_tools.__version__)
+        self.writer.open()
+        for topic in self.topics:  # fixed connection order: same run, same bag
+            self.writer.add_topic(topic.name, topic.msgtype)
+        self.pending: dict[int, dict[str, bytes]] = {}
+        self.next_step = 0  # first step not yet written
+        self.counts = {t.name: 0 for t in self.topics}
+        self.acks_sent = 0
+        self.subscriptions_made: list[Any] = []
+        for topic in self.topics:
+            qos = ros_io.LATCHED_QOS if not topic.per_step else ros_io.RECORDER_QOS
+            self.subscriptions_made.append(
+                self.create_subscription(topic.msg_class, topic.name, self._handler(topic), qos, raw=True))
+        self.pub_ack = self.create_publisher(StepAck, ros_io.STEP_ACK_TOPIC, ros_io.STREAM_QOS)
+        self.pub_ready = self.create_publisher(StepAck, ros_io.READY_TOPIC, ros_io.LATCHED_QOS)
+        self.ready_sent = False
+        self.ready_timer = self.create_timer(0.02, self._check_ready)
+        self.get_logger().info(f"recording {len(self.topics)} topics into {output}")
+
+    def _check_ready(self) -> None:
+        """Ready once every per-step topic has its publisher (world or agent) matched."""
+        if self.ready_sent:
+            return
+        if any(self.count_publishers(t.name) < 1 for t in self.per_step):
+            return
+        self.pub_ready.publish(StepAck(node="recorder", step=0, message_count=0))
+        self.ready_sent = True
+        self.ready_timer.cancel()
+        self.get_logger().info("all topics matched: ready")
+
+    def _handler(self, topic: RecordedTopic) -> Callable[[bytes], None]:
+        def handler(data: bytes) -> None:
+            self.counts[topic.name] += 1
+            stamp = stamp_ns_of_cdr(data)
+            if not topic.per_step:
+                self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
+                return
+            step = round(stamp / self.period_ns)
+            if step < self.next_step:  # a late duplicate of a written step: keep it, after the fact
+                self.get_logger().warning(f"{topic.name}: message of step {step} after that step was written")
+                self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
+                return
+            bucket = self.pending.setdefault(step, {})
+            if topic.name in bucket:
+                self.get_logger().warning(f"{topic.name}: second message of step {step}; keeping both")
+                self.writer.write_raw(topic.name, topic.msgtype, bucket[topic.name], timestamp_ns=stamp)
+            bucket[topic.name] = bytes(data)
+            self._flush_complete()
+        return handler
+
+    def _flush_complete(self) -> None:
+        while len(self.pending.get(self.next_step, {})) == len(self.per_step):
+            self._write_step(self.next_step)
+
+    def _write_step(self, step: int) -> None:
+        bucket = self.pending.pop(step, {})
+        stamp = step * self.period_ns
+        for topic in self.per_step:
+            data = bucket.get(topic.name)
+            if data is not None:
+                self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
+        if len(bucket) == len(self.per_step):
+            ack = StepAck(header=Header(stamp=Time(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)),
+                          node="recorder", step=step, message_count=len(bucket))
+            self.pub_ack.publish(ack)
+            self.acks_sent += 1
+        self.next_step = step + 1
+
+    def close(self) -> None:
+        """Write what is still pending (incomplete steps at a stop), then finish the bag."""
+        for step in sorted(self.pending):
+            self._write_step(step)
+        self.writer.close()
+        total = sum(self.counts.values())
+        self.get_logger().info(f"bag closed: {total} messages, {self.acks_sent} complete steps")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point ``flycam-recorder``: ``--out BAG_DIR`` then ROS arguments."""
+    args = sys.argv if argv is None else argv
+    parser = argparse.ArgumentParser(prog="flycam-recorder", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", required=True, help="bag directory to create (must not exist)")
+    options = parser.parse_args(remove_ros_args(args)[1:])
+    rclpy.init(args=args)
+    node: RecorderNode | None = None
+    try:
+        node = RecorderNode(options.out)
+        ros_io.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (FlycamError, ValueError) as err:
+        print(f"flycam-recorder: error: {err}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
