@@ -27,7 +27,7 @@ scenario_args=()
 out=""
 mode=""
 world_impl="pybullet"
-start_timeout=120
+start_timeout=120.0
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario|--trajectory|--n|--seed|--camera|--heading|--set)

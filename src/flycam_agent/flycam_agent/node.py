@@ -16,6 +16,7 @@ whose neighbour shares are late goes on with what it has when the next step's se
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -44,6 +45,7 @@ MAX_STEPS_AHEAD = 2
 """A message more than this many steps ahead of the step in progress is rejected as 'from the future'."""
 
 READY_POLL_S = 0.02
+WAIT_LOG_PERIOD_S = 5.0
 
 
 def image_to_array(msg: Image, expected_size: int) -> np.ndarray:
@@ -79,6 +81,7 @@ class AgentNode(Node):
         }
         self.rejected = 0
         self.ready_sent = False
+        self.last_wait_log = time.monotonic()
 
         stream = ros_io.STREAM_QOS
         if self.scenario.camera_mode == "rendered":
@@ -97,7 +100,7 @@ class AgentNode(Node):
         self.pub_detection = self.create_publisher(Detection, ros_io.DETECTION, stream)
         self.pub_goal = self.create_publisher(Goal, ros_io.GOAL, stream)
         self.pub_ready = self.create_publisher(StepAck, ros_io.READY_TOPIC, ros_io.LATCHED_QOS)
-        self.ready_timer = self.create_timer(READY_POLL_S, self._check_ready)
+        self.ready_timer = ros_io.wall_timer(self, READY_POLL_S, self._check_ready)
         self.get_logger().info(
             f"flying camera {self.agent_id} of {self.scenario.n_cameras}, neighbours {self.neighbour_ids}, "
             f"camera {self.scenario.camera_mode}, heading {self.scenario.heading_mode}, "
@@ -105,22 +108,34 @@ class AgentNode(Node):
         )
 
     # ------------------------------------------------------------------ readiness
-    def _check_ready(self) -> None:
-        """Send the ready handshake once every input has a publisher and both neighbours listen to us."""
-        if self.ready_sent or self.camera is None:
-            return
+    def _missing_for_ready(self) -> list[str]:
+        """What the ready handshake still waits for (empty when ready)."""
+        missing = [] if self.camera is not None else ["camera mounting"]
         own_inputs = [ros_io.IMAGE if self.scenario.camera_mode == "rendered" else ros_io.PROJECTION,
                       ros_io.ODOM, ros_io.NEIGHBOURS]
         namespace = self.get_namespace()
-        if any(self.count_publishers(f"{namespace}/{topic}") < 1 for topic in own_inputs):
-            return
+        missing += [f"publisher of {namespace}/{t}" for t in own_inputs
+                    if self.count_publishers(f"{namespace}/{t}") < 1]
         for j in self.neighbour_ids:
-            if self.count_publishers(drone_topic(j, ros_io.PREDICTED)) < 1:
-                return
-            if self.count_publishers(drone_topic(j, ros_io.CONSENSUS)) < 1:
-                return
+            for suffix in (ros_io.PREDICTED, ros_io.CONSENSUS):
+                if self.count_publishers(drone_topic(j, suffix)) < 1:
+                    missing.append(f"publisher of {drone_topic(j, suffix)}")
         needed = len(self.neighbour_ids)
-        if self.pub_predicted.get_subscription_count() < needed or self.pub_consensus.get_subscription_count() < needed:
+        for pub in (self.pub_predicted, self.pub_consensus):
+            if pub.get_subscription_count() < needed:
+                missing.append(f"{needed} neighbour subscribers of {pub.topic_name}")
+        return missing
+
+    def _check_ready(self) -> None:
+        """Send the ready handshake once every input has a publisher and both neighbours listen to us."""
+        if self.ready_sent:
+            return
+        missing = self._missing_for_ready()
+        if missing:
+            now = time.monotonic()
+            if now - self.last_wait_log > WAIT_LOG_PERIOD_S:
+                self.last_wait_log = now
+                self.get_logger().info(f"waiting for {', '.join(missing)}")
             return
         self.pub_ready.publish(StepAck(node=f"fc{self.agent_id}", step=0, message_count=0))
         self.ready_sent = True

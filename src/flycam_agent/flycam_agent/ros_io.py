@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -17,12 +17,14 @@ import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Quaternion, Vector3
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from flycam_agent.geometry import FloatArray
-from flycam_agent.scenario import Scenario, from_mapping
+from flycam_agent.scenario import Scenario, ScenarioError, from_mapping
 
 __all__ = [
     "GROUND_TRUTH_TOPIC",
@@ -43,6 +45,7 @@ __all__ = [
     "stamp_of_step",
     "step_of_stamp",
     "vector3_msg",
+    "wall_timer",
 ]
 
 GROUND_TRUTH_TOPIC = "/flycam/ground_truth"
@@ -131,7 +134,10 @@ def declare_scenario(node: Node) -> Scenario:
             name=field.name, type=_ros_type(python_type), description=f"scenario value {field.name} (see Scenario)",
             dynamic_typing=python_type is float,  # YAML writes 15 for 15.0
         )
-        param = node.declare_parameter(field.name, getattr(defaults, field.name), descriptor)
+        try:
+            param = node.declare_parameter(field.name, getattr(defaults, field.name), descriptor)
+        except (InvalidParameterTypeException, InvalidParameterValueException) as err:
+            raise ScenarioError(f"scenario value {field.name}: {err}".splitlines()[0]) from err
         values[field.name] = param.value
     return from_mapping(values, source=f"parameters of {node.get_fully_qualified_name()}")
 
@@ -173,8 +179,15 @@ def finite_vector(msg: Any, what: str, fields: str = "xyz") -> FloatArray:
 SPIN_POLL_S = 0.2
 
 
-def spin(*nodes: Node) -> None:
-    """Spin ``nodes`` with the EventsExecutor (the fastest here) until the context shuts down.
+def wall_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Any:
+    """A timer on the steady wall clock. Node timers follow /clock under use_sim_time, and /clock does
+    not tick before the world starts: handshakes and timeouts must not wait on it."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def spin(*nodes: Node, until: Callable[[], bool] | None = None) -> None:
+    """Spin ``nodes`` with the EventsExecutor (the fastest here) until the context shuts down
+    (or ``until()`` is true, checked after every event).
 
     ``EventsExecutor.spin()`` of these wheels busy-loops forever after SIGINT/SIGTERM (measured),
     so it is driven by ``spin_once`` with a timeout: a signal then ends the loop within 0.2 s and
@@ -184,7 +197,7 @@ def spin(*nodes: Node) -> None:
     for node in nodes:
         executor.add_node(node)
     try:
-        while rclpy.ok():
+        while rclpy.ok() and not (until is not None and until()):
             executor.spin_once(timeout_sec=SPIN_POLL_S)
     finally:
         executor.shutdown()

@@ -46,6 +46,7 @@ __all__ = [
 ]
 
 CAMERA_MODES = ("rendered", "projection")
+TAKEOFF_YAWS = ("velocity", "target")
 HEADING_MODES = ("goal", "velocity", "hold")
 PRESETS = ("lt", "st", "t1", "t2")
 
@@ -87,6 +88,8 @@ class Scenario:
         lockstep: distributed runs: the world waits for every goal and the recorder each step.
         step_timeout: lockstep: seconds the world waits for a missing goal before it lets that
             drone keep its last goal, > 0.
+        takeoff_yaw: body heading at k = 0: "velocity" (along the start velocity; what Eq. 10
+            commands at k = 0) or "target" (facing the formation centre). docs/DESIGN.md.
     """
 
     n_cameras: int = 6
@@ -115,6 +118,7 @@ class Scenario:
     hold_altitude: bool = True
     lockstep: bool = True
     step_timeout: float = 5.0
+    takeoff_yaw: str = "velocity"
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -143,6 +147,7 @@ class Scenario:
         _require(
             self.heading_mode in HEADING_MODES, "heading_mode", self.heading_mode, f"must be one of {HEADING_MODES}"
         )
+        _require(self.takeoff_yaw in TAKEOFF_YAWS, "takeoff_yaw", self.takeoff_yaw, f"must be one of {TAKEOFF_YAWS}")
         _require(bool(self.trajectory.strip()), "trajectory", self.trajectory, "must not be empty")
         try:
             agent_config(self)

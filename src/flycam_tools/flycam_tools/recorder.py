@@ -28,6 +28,7 @@ from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
@@ -100,6 +101,7 @@ class RecorderNode(Node):
         self.writer.open()
         for topic in self.topics:  # fixed connection order: same run, same bag
             self.writer.add_topic(topic.name, topic.msgtype)
+        self.writer.add_topic(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck))  # its own acks, written as sent
         self.pending: dict[int, dict[str, bytes]] = {}
         self.next_step = 0  # first step not yet written
         self.counts = {t.name: 0 for t in self.topics}
@@ -112,7 +114,7 @@ class RecorderNode(Node):
         self.pub_ack = self.create_publisher(StepAck, ros_io.STEP_ACK_TOPIC, ros_io.STREAM_QOS)
         self.pub_ready = self.create_publisher(StepAck, ros_io.READY_TOPIC, ros_io.LATCHED_QOS)
         self.ready_sent = False
-        self.ready_timer = self.create_timer(0.02, self._check_ready)
+        self.ready_timer = ros_io.wall_timer(self, 0.02, self._check_ready)
         self.get_logger().info(f"recording {len(self.topics)} topics into {output}")
 
     def _check_ready(self) -> None:
@@ -161,6 +163,7 @@ class RecorderNode(Node):
             ack = StepAck(header=Header(stamp=Time(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)),
                           node="recorder", step=step, message_count=len(bucket))
             self.pub_ack.publish(ack)
+            self.writer.write_raw(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck), serialize_message(ack), timestamp_ns=stamp)
             self.acks_sent += 1
         self.next_step = step + 1
 

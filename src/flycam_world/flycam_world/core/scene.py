@@ -70,8 +70,11 @@ from .se3 import QuadrotorParams
 from .sensors import Odometry, SensorNoise, odometry_from_state, proximity_readings
 from .trajectories import CONTROL_PERIOD_S, Trajectory, load_trajectory
 
+TAKEOFF_YAWS = ("velocity", "target")
+
 __all__ = [
     "GROUND_TILE_M",
+    "TAKEOFF_YAWS",
     "TARGET_RGBA",
     "AgentObservation",
     "DroneGoal",
@@ -81,6 +84,7 @@ __all__ = [
     "WorldObservation",
     "formation_positions",
     "ground_texture",
+    "takeoff_yaw",
 ]
 
 #: colour of the target box (pure red)
@@ -143,6 +147,9 @@ class WorldConfig:
         seed: seed of the sensor noise (>= 0).
         wind: constant wind force [N] on every drone, world frame.
         steps: control steps to run; 0 means the trajectory's full length.
+        takeoff_yaw: body heading at k = 0: "velocity" (body x along the start velocity, +x when
+            it is zero: what Eq. 10 commands at k = 0, so no yaw jump at the start) or "target"
+            (body x towards the formation centre). The camera is aimed at the target either way.
     """
 
     n_cameras: int = 6
@@ -162,6 +169,7 @@ class WorldConfig:
     seed: int = 0
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     steps: int = 0
+    takeoff_yaw: str = "velocity"
 
     def __post_init__(self) -> None:
         _check_int("n_cameras", self.n_cameras, _MIN_DRONES)
@@ -184,6 +192,8 @@ class WorldConfig:
             )
         _check_int("seed", self.seed, 0)
         _check_int("steps", self.steps, 0)
+        if self.takeoff_yaw not in TAKEOFF_YAWS:
+            raise ValueError(f"WorldConfig.takeoff_yaw must be one of {TAKEOFF_YAWS}, got {self.takeoff_yaw!r}")
         wind = tuple(self.wind)
         if len(wind) != 3 or not all(isinstance(w, int | float) and math.isfinite(w) for w in wind):
             raise ValueError(f"WorldConfig.wind must be 3 finite numbers [N], got {self.wind!r}")
@@ -295,6 +305,15 @@ class WorldObservation:
     ground_truth: GroundTruth
 
 
+def takeoff_yaw(mode: str, start: FloatArray, start_velocity: FloatArray) -> float:
+    """Yaw [rad] of a drone at k = 0 placed at ``start`` [m, world] with ``start_velocity`` [m/s, ENU]."""
+    if mode == "target":
+        return math.atan2(-float(start[1]), -float(start[0]))
+    if float(np.hypot(start_velocity[0], start_velocity[1])) < 1e-9:
+        return 0.0
+    return math.atan2(float(start_velocity[1]), float(start_velocity[0]))
+
+
 def formation_positions(n: int, radius: float, altitude: float) -> FloatArray:
     """Eq. 11: (N, 3) start positions [m], world frame; row i-1 is drone i."""
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
@@ -392,7 +411,7 @@ class World:
             self._drones: dict[int, Quadrotor] = {}
             self._goals: dict[int, DroneGoal] = {}
             for i, start in zip(self.agent_ids, starts, strict=True):
-                yaw = math.atan2(-start[1], -start[0])
+                yaw = takeoff_yaw(config.takeoff_yaw, start, start_velocity)
                 drone = Quadrotor(self._client, self.params, position=start, yaw=yaw, velocity=start_velocity)
                 state = drone.state()
                 self._drones[i] = drone
