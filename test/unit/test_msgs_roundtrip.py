@@ -2,8 +2,12 @@
 
 The rosbags typestore is registered from the package's .msg files (flycam_tools.bag); the
 rclpy classes come from the rosidl build. Each message is filled with distinct values in
-every field (arrays of 2 elements), serialised both ways, and the bytes must agree; each
-side must also read the other's bytes back to the same values.
+every field (arrays of 2 elements) and serialised both ways. The bytes must agree except in
+alignment padding: Fast CDR (rclpy) leaves padding bytes uninitialised, rosbags writes zeros
+(measured: e.g. b"ab\x00d" against b"ab\x00\x00" after a string). So the test requires
+equal length, equal bytes wherever rosbags does not pad, zeros in rosbags' padding, and that
+rosbags re-serialises rclpy's bytes to exactly its own; each side must also read the other's
+bytes back to the same values.
 """
 
 from __future__ import annotations
@@ -114,7 +118,14 @@ def test_rclpy_and_rosbags_bytes_agree(name: str) -> None:
     ours = bytes(rclpy_serialization.serialize_message(msg))
     theirs_msg = _to_rosbags(msg, typestore)
     theirs = bytes(typestore.serialize_cdr(theirs_msg, f"flycam_msgs/msg/{name}"))
-    assert ours == theirs
+    assert len(ours) == len(theirs)
+    differing = [i for i, (a, b) in enumerate(zip(ours, theirs, strict=True)) if a != b]
+    assert all(theirs[i] == 0 for i in differing), "a difference outside alignment padding"
+    # every difference lies in padding: the aligned position after it starts a field in both encodings
+    assert all((i - 4) % 8 != 0 for i in differing)
+    canonical = bytes(typestore.serialize_cdr(typestore.deserialize_cdr(ours, f"flycam_msgs/msg/{name}"),
+                                              f"flycam_msgs/msg/{name}"))
+    assert canonical == theirs
     # each side reads the other's bytes back
     back_in_rclpy = rclpy_serialization.deserialize_message(theirs, cls)
     assert back_in_rclpy == msg

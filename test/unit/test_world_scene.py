@@ -24,6 +24,17 @@ def _straight_goals(world: World, speed: float = 2.0) -> dict[int, DroneGoal]:
     }
 
 
+def test_takeoff_yaw_target_faces_the_centre() -> None:
+    with World(WorldConfig(n_cameras=6, camera_mode="projection", takeoff_yaw="target")) as world:
+        gt = world.sense().ground_truth
+        for idx, i in enumerate(gt.agent_ids):
+            rotation = quat_to_matrix(gt.drone_orientations[idx])
+            towards_centre = -gt.drone_positions[idx, :2] / np.linalg.norm(gt.drone_positions[idx, :2])
+            np.testing.assert_allclose(rotation[:2, 0], towards_centre, atol=1e-12)
+            projection = world.sense().agents[i].projection
+            assert projection is not None and abs(projection.u) < 1e-9 and abs(projection.v) < 1e-9
+
+
 def test_formation_positions_eq11() -> None:
     pos = formation_positions(8, 15.0, 10.0)
     for i in range(1, 9):
@@ -47,10 +58,9 @@ def test_world_start_state(n: int) -> None:
         assert gt.focal_length_px == pytest.approx(153.884, abs=1e-3)
         for idx, i in enumerate(gt.agent_ids):
             rotation = quat_to_matrix(gt.drone_orientations[idx])
-            # level, body x towards the formation centre
+            # level, body x along the start velocity (+x): takeoff_yaw "velocity", the default
             np.testing.assert_allclose(rotation[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
-            towards_centre = -gt.drone_positions[idx, :2] / np.linalg.norm(gt.drone_positions[idx, :2])
-            np.testing.assert_allclose(rotation[:2, 0], towards_centre, atol=1e-12)
+            np.testing.assert_allclose(rotation[:2, 0], [1.0, 0.0], atol=1e-12)
             agent = obs.agents[i]
             # R_c points the optical axis at the target: projection (0, 0) at k = 0
             assert agent.projection is not None and agent.image is None
