@@ -23,7 +23,7 @@ import math
 import os
 import re
 import struct
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -59,6 +59,7 @@ __all__ = [
     "expected_topics",
     "flycam_msg_dir",
     "flycam_typestore",
+    "iter_messages",
     "open_run_writer",
     "read_run",
     "stamp_message",
@@ -719,3 +720,29 @@ def write_detections(writer: RunWriter, det: DetectionSeries, *, time_s: Sequenc
                     f"{agent_namespace(int(agent))}/{DETECTION_SUFFIX}",
                     detection_message(writer.typestore, det, row, col, time_s=float(times[row])),
                 )
+
+
+def iter_messages(
+    path: str | os.PathLike[str], *, topics: Iterable[str] | None = None, raw: bool = False
+) -> Iterator[tuple[str, str, int, Any]]:
+    """Yield ``(topic, msgtype, timestamp_ns, message)`` of a bag in file order.
+
+    ``message`` is a rosbags message object (``raw=False``) or the CDR bytes. ``topics`` limits
+    the topics read. Raises :class:`~flycam_tools.errors.BagError` on an unreadable bag.
+    """
+    bag = Path(path)
+    source = _resolve_bag(bag)
+    typestore = flycam_typestore()
+    wanted_topics = None if topics is None else set(topics)
+    try:
+        with Reader(source) as reader:
+            connections = [c for c in reader.connections if wanted_topics is None or c.topic in wanted_topics]
+            if not connections:
+                return
+            for conn, timestamp, data in reader.messages(connections=connections):
+                yield conn.topic, conn.msgtype, int(timestamp), data if raw else typestore.deserialize_cdr(
+                    data, conn.msgtype)
+    except BagError:
+        raise
+    except _READ_ERRORS as err:
+        raise BagError(f"{bag}: not a readable rosbag2 bag: {type(err).__name__}: {err}") from err

@@ -31,7 +31,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 from flycam_agent import ros_io
-from flycam_agent.geometry import matrix_to_quat, quat_to_matrix
+from flycam_agent.geometry import quat_to_matrix
 from flycam_agent.ros_io import InputError, drone_topic
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, WorldState
 from flycam_world.bridge import world_config
@@ -103,7 +103,7 @@ class WorldNode(Node):
     # ------------------------------------------------------------------ start-up
     def _publish_mountings(self) -> None:
         for i in self.ids:
-            q = matrix_to_quat(self.world.camera_mountings[i])
+            q = self.world.camera_mounting_quaternions[i]
             msg = TransformStamped()
             msg.header = Header(stamp=ros_io.stamp_of_step(0, self.period), frame_id=f"fc{i}/base_link")
             msg.child_frame_id = f"fc{i}/camera_optical"

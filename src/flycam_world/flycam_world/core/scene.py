@@ -54,7 +54,7 @@ import pybullet as p
 from numpy.typing import NDArray
 
 from flycam_agent.core.formation import ring_neighbours
-from flycam_agent.geometry import FloatArray, matrix_to_quat
+from flycam_agent.geometry import FloatArray, matrix_to_quat, quat_to_matrix
 
 from .cameras import (
     CAMERA_MODES,
@@ -408,6 +408,7 @@ class World:
             target0 = self.trajectory.position[0]
             self.takeoff_points: dict[int, FloatArray] = {}
             self.camera_mountings: dict[int, FloatArray] = {}
+            self.camera_mounting_quaternions: dict[int, FloatArray] = {}  # (x, y, z, w), optical to body
             self._drones: dict[int, Quadrotor] = {}
             self._goals: dict[int, DroneGoal] = {}
             for i, start in zip(self.agent_ids, starts, strict=True):
@@ -416,7 +417,11 @@ class World:
                 state = drone.state()
                 self._drones[i] = drone
                 self.takeoff_points[i] = start.copy()
-                self.camera_mountings[i] = mounting_rotation(state.rotation, state.position, target0)
+                # R_c is defined by its quaternion, which is what a drone publishes (camera/mounting):
+                # an agent that rebuilds the matrix from it gets these exact numbers.
+                mounting_q = matrix_to_quat(mounting_rotation(state.rotation, state.position, target0))
+                self.camera_mounting_quaternions[i] = mounting_q
+                self.camera_mountings[i] = quat_to_matrix(mounting_q)
                 self._goals[i] = DroneGoal(
                     position=start_velocity * config.control_period,
                     velocity=start_velocity,

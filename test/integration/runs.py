@@ -1,0 +1,57 @@
+"""Helpers for integration tests that start real distributed runs through launch_scripts/."""
+
+from __future__ import annotations
+
+import pathlib
+import subprocess
+from collections.abc import Sequence
+
+import numpy as np
+
+from flycam_tools.bag import iter_messages
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
+RUN_FORMATION = REPO_ROOT / "launch_scripts" / "run_formation.sh"
+
+
+def run_formation(out: pathlib.Path, args: Sequence[str], *, timeout_s: float = 300.0,
+                  env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """Run launch_scripts/run_formation.sh --out OUT ARGS; the script stops its own children."""
+    result = subprocess.run(
+        ["bash", str(RUN_FORMATION), "--out", str(out), *args],
+        capture_output=True, text=True, timeout=timeout_s, check=False, env=env,
+    )
+    if result.returncode != 0:
+        logs = "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in sorted((out / "logs").glob("*.log")))
+        raise AssertionError(f"run_formation failed ({result.returncode}):\n{result.stdout}\n{result.stderr}\n{logs}")
+    return result
+
+
+def agent_outputs(bag: pathlib.Path, n: int) -> dict[str, np.ndarray]:
+    """Per-step agent outputs of a bag as (K, N, ...) arrays, drone axis in id order 1..N."""
+    rows: dict[str, dict[tuple[int, int], object]] = {
+        "goal_position": {}, "goal_heading": {}, "goal_branch": {}, "predicted_velocity": {},
+        "consensus_velocity": {}, "detection_status": {}, "detection_uv": {},
+    }
+    for topic, _type, _stamp, msg in iter_messages(bag):
+        parts = topic.split("/")
+        if len(parts) < 3 or not parts[1].startswith("fc"):
+            continue
+        key = (int(msg.step), int(parts[1][2:]) - 1) if hasattr(msg, "step") else None
+        suffix = "/".join(parts[2:])
+        if suffix == "goal":
+            rows["goal_position"][key] = (msg.position.x, msg.position.y, msg.position.z)
+            rows["goal_heading"][key] = (msg.heading.x, msg.heading.y, msg.heading.z)
+            rows["goal_branch"][key] = msg.branch
+        elif suffix in ("velocity/predicted", "velocity/consensus"):
+            name = "predicted_velocity" if suffix.endswith("predicted") else "consensus_velocity"
+            rows[name][key] = (msg.velocity.x, msg.velocity.y, msg.velocity.z)
+        elif suffix == "detection":
+            rows["detection_status"][key] = msg.status
+            rows["detection_uv"][key] = (msg.u, msg.v)
+    steps = 1 + max(k for k, _ in rows["goal_position"])
+    out = {}
+    for name, values in rows.items():
+        assert len(values) == steps * n, f"{name}: {len(values)} messages for {steps} steps x {n} drones"
+        out[name] = np.array([[values[(k, i)] for i in range(n)] for k in range(steps)])
+    return out

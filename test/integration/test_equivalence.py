@@ -1,0 +1,49 @@
+"""The distributed system and the single-process reference loop give the same numbers.
+
+Same scenario, same seed: every agent output of every step (predicted and consensus velocity,
+goal, heading, Eq. 8 branch, detection) read back from the distributed run's bag equals the
+reference loop's bit for bit, and so does the judge's view-ratio series. Exact equality is
+expected because both call the same cores with the same float64 inputs in the same order:
+messages carry float64, the neighbour shares are averaged in neighbour order, and rendering
+is deterministic.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+
+from flycam_agent.scenario import load_scenario
+from flycam_tools.bag import read_run
+from flycam_tools.metrics import summarise
+from flycam_tools.reference import run_reference
+
+from .runs import agent_outputs, run_formation
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+CASES = [
+    ("lt", 6, "rendered"),
+    ("st", 8, "projection"),
+]
+
+
+@pytest.mark.parametrize(("preset", "n", "camera"), CASES)
+def test_distributed_equals_reference(tmp_path: pathlib.Path, ros_env: dict[str, str], preset: str, n: int,
+                                      camera: str) -> None:
+    args = ["--scenario", preset, "--n", str(n), "--camera", camera, "--seed", "3"]
+    run_formation(tmp_path / "run", args, env=ros_env)
+    scenario = load_scenario(tmp_path / "run" / "scenario.yaml")
+    reference = run_reference(scenario)
+    distributed = agent_outputs(tmp_path / "run" / "bag", n)
+    assert distributed["goal_position"].shape[0] == len(reference.steps) == 200
+    for name, values in distributed.items():
+        expected = getattr(reference, name)
+        np.testing.assert_array_equal(values, expected, err_msg=name)  # exact, NaN == NaN
+    record = read_run(tmp_path / "run" / "bag")
+    judged = summarise(record.ground_truth, record.detections)
+    referenced = summarise(reference.ground_truth_series(), reference.detection_series())
+    assert judged["series"]["view_ratio"] == referenced["series"]["view_ratio"]
+    assert judged["view_ratio_mean"] == referenced["view_ratio_mean"]
