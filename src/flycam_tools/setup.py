@@ -25,6 +25,10 @@ setup(
             "flycam-scenario = flycam_tools.cli:main",
             "flycam-recorder = flycam_tools.recorder:main",
             "flycam-judge = flycam_tools.judge:main",
+            "flycam-replay = flycam_tools.replay:main",
+            "flycam-director = flycam_tools.director:main",
+            "flycam-live-judge = flycam_tools.live_judge:main",
+            "flycam-sweep = flycam_tools.sweep:main",
         ],
     },
 )

@@ -18,8 +18,9 @@ from collections.abc import Sequence
 from typing import Any
 
 from flycam_agent.scenario import CAMERA_MODES, HEADING_MODES, Scenario, ScenarioError, load_scenario, scenario_to_yaml
+from flycam_world.core.trajectories import load_trajectory
 
-__all__ = ["add_scenario_arguments", "main", "scenario_from_args"]
+__all__ = ["add_scenario_arguments", "check_world", "main", "scenario_from_args"]
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,7 +44,26 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         value = getattr(args, name)
         if value is not None:
             overrides[name] = value
-    return load_scenario(args.scenario, overrides=overrides, assignments=args.assignments)
+    scenario = load_scenario(args.scenario, overrides=overrides, assignments=args.assignments)
+    check_world(scenario)
+    return scenario
+
+
+def check_world(scenario: Scenario) -> None:
+    """Raise ScenarioError for an unknown or bad trajectory, or more steps than it has.
+
+    Imports no pybullet (whose import prints a banner on stdout): the launch script reads values
+    from this command's stdout.
+    """
+    try:
+        trajectory = load_trajectory(scenario.trajectory)
+    except ValueError as err:
+        raise ScenarioError(f"scenario: {err}") from err
+    if scenario.steps > trajectory.steps:
+        raise ScenarioError(
+            f"scenario value steps={scenario.steps} exceeds the {trajectory.steps} steps of trajectory "
+            f"{scenario.trajectory!r}"
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,81 @@
+"""flycam-sweep: grid expansion, the result cache, resuming, the table."""
+
+from __future__ import annotations
+
+import csv
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from flycam_tools.sweep import SweepError, cache_key, load_sweep
+
+TINY = """
+name: tiny
+scenario: lt
+set: {camera_mode: projection, steps: 15}
+grid:
+  n_cameras: [3, 4]
+  seed: [0, 1]
+"""
+
+
+def _sweep(tmp_path: pathlib.Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "flycam_tools.sweep", str(tmp_path / "tiny.yaml"), "--cache", str(tmp_path / "cache"),
+         "--out", str(tmp_path / "tiny.csv"), "--jobs", "2", *extra],
+        capture_output=True, text=True, timeout=300, check=False,
+    )
+
+
+def test_grid_and_keys(tmp_path: pathlib.Path) -> None:
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    sweep = load_sweep(tmp_path / "tiny.yaml")
+    assert [values for values, _ in sweep.runs] == [
+        {"n_cameras": 3, "seed": 0}, {"n_cameras": 3, "seed": 1}, {"n_cameras": 4, "seed": 0},
+        {"n_cameras": 4, "seed": 1}]
+    keys = {cache_key(scenario) for _, scenario in sweep.runs}
+    assert len(keys) == 4
+    assert all(scenario.steps == 15 and scenario.camera_mode == "projection" for _, scenario in sweep.runs)
+
+
+def test_cache_resume_and_no_rerun(tmp_path: pathlib.Path) -> None:
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    first = _sweep(tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert "4 runs, 0 cached, 4 to run" in first.stderr
+    results = sorted((tmp_path / "cache").glob("*.json"))
+    assert len(results) == 4
+    stamps = {p: p.stat().st_mtime_ns for p in results}
+    # a finished sweep does no simulation
+    again = _sweep(tmp_path)
+    assert "4 runs, 4 cached, 0 to run" in again.stderr
+    assert {p: p.stat().st_mtime_ns for p in results} == stamps
+    # an interrupted sweep (one result missing, one half-written) runs only what is missing
+    results[0].unlink()
+    (tmp_path / "cache" / (results[1].name + ".123.partial")).write_text("{")
+    resumed = _sweep(tmp_path)
+    assert "4 runs, 3 cached, 1 to run" in resumed.stderr
+    assert results[0].is_file()
+    assert results[1].stat().st_mtime_ns == stamps[results[1]]
+    with (tmp_path / "tiny.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["n_cameras"], r["seed"]) for r in rows] == [("3", "0"), ("3", "1"), ("4", "0"), ("4", "1")]
+    assert all(r["steps"] == "15" and 0.0 <= float(r["view_ratio_mean"]) <= 1.0 for r in rows)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("grid: {alpah: [1]}\n", "unknown scenario key 'alpah'"),
+        ("grid: {alpha: []}\n", "non-empty lists"),
+        ("grid: {alpha: [0.1]}\nextra: 1\n", "unknown sweep keys"),
+        ("grid: {n_cameras: [2]}\n", "n_cameras=2 must be >= 3"),
+    ],
+)
+def test_bad_sweep_files(tmp_path: pathlib.Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(SweepError, match=message):
+        load_sweep(path)
