@@ -27,10 +27,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 from numpy.typing import NDArray
 
 from flycam_agent.geometry import FloatArray, focal_length_px, in_image, look_at_optical, project_points
+from flycam_world.core._pybullet import p
 
 __all__ = [
     "CAMERA_MODES",

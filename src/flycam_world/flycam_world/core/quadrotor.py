@@ -21,9 +21,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 
 from flycam_agent.geometry import FloatArray, matrix_to_quat, quat_to_matrix, rot_z
+from flycam_world.core._pybullet import p
 
 from .se3 import QuadrotorParams, RigidBodyState, limit_wrench, se3_control
 

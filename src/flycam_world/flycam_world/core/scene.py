@@ -50,11 +50,11 @@ from pathlib import Path
 from types import TracebackType
 
 import numpy as np
-import pybullet as p
 from numpy.typing import NDArray
 
 from flycam_agent.core.formation import ring_neighbours
 from flycam_agent.geometry import FloatArray, matrix_to_quat, quat_to_matrix
+from flycam_world.core._pybullet import p
 
 from .cameras import (
     CAMERA_MODES,
