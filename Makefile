@@ -25,7 +25,7 @@ test: setup
 	@launch_scripts/run_tests.sh $(TEST_ARGS)
 
 lint: setup
-	@source launch_scripts/env.sh && ruff check src test launch_scripts && mypy
+	@source launch_scripts/env.sh && ruff check src test launch_scripts benchmarks && mypy
 
 clean:
 	rm -rf build install runs log

@@ -15,7 +15,7 @@ def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:
 
 
 def test_ruff_clean() -> None:
-    result = _run([str(BIN / "ruff"), "check", "src", "test", "launch_scripts"])
+    result = _run([str(BIN / "ruff"), "check", "src", "test", "launch_scripts", "benchmarks"])
     assert result.returncode == 0, result.stdout + result.stderr
 
 
