@@ -46,6 +46,7 @@ MAX_STEPS_AHEAD = 2
 
 READY_POLL_S = 0.02
 WAIT_LOG_PERIOD_S = 5.0
+SILENCE_POLL_S = 0.05
 
 
 def image_to_array(msg: Image, expected_size: int) -> np.ndarray:
@@ -80,6 +81,8 @@ class AgentNode(Node):
             VelocityShare.PREDICTED: {}, VelocityShare.CONSENSUS: {},
         }
         self.rejected = 0
+        self.silent: set[int] = set()  # neighbours that missed share_timeout; not waited for until heard again
+        self.waiting_since = time.monotonic()
         self.ready_sent = False
         self.last_wait_log = time.monotonic()
 
@@ -101,6 +104,7 @@ class AgentNode(Node):
         self.pub_goal = self.create_publisher(Goal, ros_io.GOAL, stream)
         self.pub_ready = self.create_publisher(StepAck, ros_io.READY_TOPIC, ros_io.LATCHED_QOS)
         self.ready_timer = ros_io.wall_timer(self, READY_POLL_S, self._check_ready)
+        self.silence_timer = ros_io.wall_timer(self, SILENCE_POLL_S, self._check_silence)
         self.get_logger().info(
             f"flying camera {self.agent_id} of {self.scenario.n_cameras}, neighbours {self.neighbour_ids}, "
             f"camera {self.scenario.camera_mode}, heading {self.scenario.heading_mode}, "
@@ -247,6 +251,9 @@ class AgentNode(Node):
             except InputError as err:
                 self._reject(what, err)
                 return
+            if neighbour in self.silent:
+                self.silent.discard(neighbour)
+                self.get_logger().info(f"drone {neighbour} is heard again (step {msg.step})")
             self.shares[msg.kind].setdefault(msg.step, {})[neighbour] = velocity
             self._advance()
         return handler
@@ -263,6 +270,11 @@ class AgentNode(Node):
         got = self.shares[kind].get(self.step, {})
         return {j: got[j] for j in self.neighbour_ids if j in got}
 
+    def _shares_complete(self, kind: int) -> bool:
+        """Every neighbour that is not silent has sent its share of the step in progress."""
+        got = self._ordered(kind)
+        return all(j in got for j in self.neighbour_ids if j not in self.silent)
+
     def _advance(self) -> None:
         """Run every round whose inputs are complete (possibly several steps)."""
         while self.camera is not None:
@@ -271,15 +283,37 @@ class AgentNode(Node):
                 if not all(k in self.sensors[kind] for kind in ("image", "odom", "neighbours")):
                     return
                 self._round_predict()
+                self.waiting_since = time.monotonic()
                 continue
             if self.consensus_velocity is None:
-                if len(self._ordered(VelocityShare.PREDICTED)) < len(self.neighbour_ids):
+                if not self._shares_complete(VelocityShare.PREDICTED):
                     return
                 self._round_consensus()
+                self.waiting_since = time.monotonic()
                 continue
-            if len(self._ordered(VelocityShare.CONSENSUS)) < len(self.neighbour_ids):
+            if not self._shares_complete(VelocityShare.CONSENSUS):
                 return
             self._round_decide()
+
+    def _check_silence(self) -> None:
+        """A neighbour whose share is late by share_timeout is silent: go on without it (it may come back)."""
+        if self.camera is None or self.predicted_result is None:
+            return
+        if time.monotonic() - self.waiting_since < self.scenario.share_timeout:
+            return
+        kind = VelocityShare.PREDICTED if self.consensus_velocity is None else VelocityShare.CONSENSUS
+        got = self._ordered(kind)
+        late = [j for j in self.neighbour_ids if j not in got and j not in self.silent]
+        if not late:
+            return
+        self.silent.update(late)
+        what = "predicted" if kind == VelocityShare.PREDICTED else "consensus"
+        alone = self.silent >= set(self.neighbour_ids)
+        self.get_logger().warning(
+            f"step {self.step}: no {what} velocity from drones {late} for {self.scenario.share_timeout:.1f} s: "
+            f"going on without them{' (no neighbour left: own prediction, candidate goal)' if alone else ''}"
+        )
+        self._advance()
 
     def _finish_late_step(self, newest: int) -> None:
         """Free-running: sensors of a newer step arrived; finish the current one with what we have."""

@@ -88,6 +88,8 @@ class Scenario:
         lockstep: distributed runs: the world waits for every goal and the recorder each step.
         step_timeout: lockstep: seconds the world waits for a missing goal before it lets that
             drone keep its last goal, > 0.
+        share_timeout: seconds an agent waits for a neighbour's velocity share before it goes on
+            without that neighbour (until it is heard again), > 0.
         takeoff_yaw: body heading at k = 0: "velocity" (along the start velocity; what Eq. 10
             commands at k = 0) or "target" (facing the formation centre). docs/DESIGN.md.
     """
@@ -118,6 +120,7 @@ class Scenario:
     hold_altitude: bool = True
     lockstep: bool = True
     step_timeout: float = 5.0
+    share_timeout: float = 1.0
     takeoff_yaw: str = "velocity"
 
     def __post_init__(self) -> None:
@@ -143,6 +146,7 @@ class Scenario:
         _require(self.steps >= 0, "steps", self.steps, "must be >= 0 (0 = the whole trajectory)")
         _require(self.seed >= 0, "seed", self.seed, "must be >= 0")
         _require(self.step_timeout > 0, "step_timeout", self.step_timeout, "must be > 0 [s]")
+        _require(self.share_timeout > 0, "share_timeout", self.share_timeout, "must be > 0 [s]")
         _require(self.camera_mode in CAMERA_MODES, "camera_mode", self.camera_mode, f"must be one of {CAMERA_MODES}")
         _require(
             self.heading_mode in HEADING_MODES, "heading_mode", self.heading_mode, f"must be one of {HEADING_MODES}"
