@@ -24,8 +24,10 @@ Model:
   (:class:`CentreProjection`). ``"rendered"``: :func:`render_view`, an RGB image drawn with OpenCV:
   a grey checker ground (one ray per pixel centre intersected with z = 0, luminance varied per
   checker cell, never red), a pale sky above the horizon, and the target as a pure red filled
-  polygon, the convex hull of the 8 projected corners of the cube (drawn only when all 8 corners
-  are at least :data:`NEAR_CLIP_M` in front of the camera).
+  polygon: the convex hull (``cv2.convexHull``) of the 8 corners of the cube projected with
+  ``geometry.project_points``, filled by a pixel-centre test (the pixels whose centres lie in the
+  hull, as a renderer samples them), drawn only when all 8 corners are at least
+  :data:`NEAR_CLIP_M` in front of the camera.
 - Odometry and proximity readings, with the pybullet world's noise models and draw order
   (:class:`flycam_world.core.sensors.SensorNoise`).
 
@@ -97,12 +99,11 @@ GROUND_LIGHT_LEVEL = 150.0
 GROUND_VARIATION = 0.2
 #: corners closer than this [m] along the optical axis (or behind) disable the target polygon
 NEAR_CLIP_M = 0.05
-#: fractional bits of the polygon vertices passed to OpenCV (sub-pixel vertex positions)
-POLYGON_SHIFT_BITS = 8
 #: a goal heading shorter than this (xy plane) keeps the current yaw
 MIN_HEADING_NORM = 1e-9
 _PERIOD_TOLERANCE_S = 1e-9
 _MIN_DRONES = 3
+_MIN_POLYGON_VERTICES = 3
 _CUBE_CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 _HASH_X = 73856093
 _HASH_Y = 19349663
@@ -420,11 +421,38 @@ def render_view(
     depth = (corners - eye) @ rotation[:, 2]
     if np.all(depth >= NEAR_CLIP_M):
         uv, _ = project_points(corners, eye, rotation, focal_px)
-        pixels = uv + image_size / 2.0 - 0.5  # centred -> pixel-centre coordinates (col, row)
-        fixed = np.rint(pixels * (1 << POLYGON_SHIFT_BITS)).astype(np.int32)
-        hull = cv2.convexHull(fixed.reshape(-1, 1, 2))
-        cv2.fillConvexPoly(image, hull, TARGET_RGB, lineType=cv2.LINE_8, shift=POLYGON_SHIFT_BITS)
+        image[_hull_mask(uv, image_size)] = np.array(TARGET_RGB, dtype=np.uint8)
     return image
+
+
+def _hull_mask(uv: FloatArray, image_size: int) -> NDArray[np.bool_]:
+    """Pixels whose centres lie in the convex hull (borders included) of centred points ``uv`` [px], (n, 2).
+
+    The hull comes from ``cv2.convexHull``; it is filled by a pixel-centre test rather than
+    ``cv2.fillConvexPoly``, which also paints boundary pixels whose centres are outside (measured
+    at k = 0: 23 % more pixels than the hull area and a +0.5 px bias of the centroid in v).
+    """
+    mask = np.zeros((image_size, image_size), dtype=bool)
+    order = cv2.convexHull(uv.astype(np.float32), returnPoints=False).reshape(-1)
+    hull = uv[order]
+    if hull.shape[0] < _MIN_POLYGON_VERTICES:
+        return mask
+    low = np.floor(hull.min(axis=0) + image_size / 2.0 - 0.5).astype(int)
+    high = np.ceil(hull.max(axis=0) + image_size / 2.0 - 0.5).astype(int)
+    c0, r0 = np.maximum(low, 0)
+    c1, r1 = np.minimum(high, image_size - 1)
+    if c0 > c1 or r0 > r1:
+        return mask
+    centres_u = np.arange(c0, c1 + 1, dtype=float) + 0.5 - image_size / 2.0
+    centres_v = np.arange(r0, r1 + 1, dtype=float) + 0.5 - image_size / 2.0
+    u, v = np.meshgrid(centres_u, centres_v)
+    edges = np.roll(hull, -1, axis=0) - hull
+    cross = edges[:, 0, None, None] * (v - hull[:, 1, None, None]) - edges[:, 1, None, None] * (
+        u - hull[:, 0, None, None]
+    )
+    inside = np.all(cross >= 0.0, axis=0) | np.all(cross <= 0.0, axis=0)
+    mask[r0 : r1 + 1, c0 : c1 + 1] = inside
+    return mask
 
 
 def _wrap_angle(angle: float) -> float:
