@@ -92,6 +92,15 @@ class Scenario:
             without that neighbour (until it is heard again), > 0.
         takeoff_yaw: body heading at k = 0: "velocity" (along the start velocity; what Eq. 10
             commands at k = 0) or "target" (facing the formation centre). docs/DESIGN.md.
+        gain_schedule: beyond the paper, "off" or "drift" (multi-phase mapping M,
+            flycam_agent/core/extensions.py, docs/EXPERIMENTS.md).
+        gain_alpha_max: largest scheduled gain of "drift" [m/s per step], >= alpha.
+        gain_drift_steps: far-off-centre detections in a row that start the drift phase, >= 1.
+        lost_strategy: beyond the paper, "off" or "last_direction" (lost-target memory).
+        lost_push_steps: steps after a loss during which "last_direction" pushes, >= 1.
+        blackout_start: first step of a forced loss of detections, >= 0.
+        blackout_steps: length of the forced loss [steps], >= 0 (0 = none).
+        blackout_agents: agents 1..M whose detections are forced lost; 0 = every agent.
     """
 
     n_cameras: int = 6
@@ -122,6 +131,14 @@ class Scenario:
     step_timeout: float = 5.0
     share_timeout: float = 1.0
     takeoff_yaw: str = "velocity"
+    gain_schedule: str = "off"
+    gain_alpha_max: float = 0.2
+    gain_drift_steps: int = 5
+    lost_strategy: str = "off"
+    lost_push_steps: int = 50
+    blackout_start: int = 0
+    blackout_steps: int = 0
+    blackout_agents: int = 0
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -301,4 +318,12 @@ def agent_config(scenario: Scenario) -> AgentConfig:
         control_period=scenario.control_period,
         start_velocity=(scenario.start_speed, 0.0, 0.0),
         hold_altitude=scenario.hold_altitude,
+        gain_schedule=scenario.gain_schedule,
+        gain_alpha_max=scenario.gain_alpha_max,
+        gain_drift_steps=scenario.gain_drift_steps,
+        lost_strategy=scenario.lost_strategy,
+        lost_push_steps=scenario.lost_push_steps,
+        blackout_start=scenario.blackout_start,
+        blackout_steps=scenario.blackout_steps,
+        blackout_agents=scenario.blackout_agents,
     )

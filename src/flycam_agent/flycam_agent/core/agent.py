@@ -21,6 +21,7 @@ Pure numpy (+ OpenCV for the detection): no rclpy, no message types.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -30,6 +31,15 @@ import numpy as np
 
 from flycam_agent.core.checks import as_quaternion, as_rotation, as_vector3
 from flycam_agent.core.detection import TargetDetection, detect_target
+from flycam_agent.core.extensions import (
+    GAIN_SCHEDULES,
+    LOST_STRATEGIES,
+    GainSchedule,
+    LostTargetMemory,
+    blackout_active,
+    gated_push,
+    ungated_push,
+)
 from flycam_agent.core.formation import (
     HEADING_MODES,
     GoalBranch,
@@ -40,8 +50,8 @@ from flycam_agent.core.formation import (
     select_goal,
     velocity_heading,
 )
-from flycam_agent.core.noise import DetectionNoise, DetectionStatus
-from flycam_agent.core.thrust import VisionThrust, horizontal_unit
+from flycam_agent.core.noise import DetectionNoise, DetectionStatus, NoisyDetection
+from flycam_agent.core.thrust import ThrustResult, VisionThrust, horizontal_unit
 from flycam_agent.geometry import FloatArray, quat_to_matrix
 
 __all__ = ["AgentConfig", "FlyingCamera", "GoalResult", "PredictResult", "StepPhase"]
@@ -77,6 +87,16 @@ class AgentConfig:
         start_velocity: v_i(-1) [m/s], ENU, vertical component 0 (SPEC 3.5).
         hold_altitude: if True the goal's z is the odometry z of step 0 (all drones fly at one
             altitude, SPEC 3.5 / paper Sec. III); if False it is the z of Eq. 6, x_i(k-1).z.
+        gain_schedule: beyond the paper (core/extensions.py): "off" (Eq. 4 as published) or
+            "drift" (multi-phase mapping: ungated, growing gain while the target stays off-centre).
+        gain_alpha_max: largest scheduled gain [m/s per step], >= alpha (used by "drift").
+        gain_drift_steps: far-off-centre detections in a row that start the drift phase, >= 1.
+        lost_strategy: beyond the paper: "off" (no detection: v'_i(k) = v_i(k-1)) or
+            "last_direction" (keep pushing along the ground direction of the last detection).
+        lost_push_steps: steps after a loss during which "last_direction" pushes, >= 1.
+        blackout_start: first step of a forced loss of detections [step], >= 0.
+        blackout_steps: length of the forced loss [steps], >= 0 (0 = none, the default).
+        blackout_agents: agents 1..M whose detections are forced lost; 0 = every agent.
     """
 
     alpha: float = 0.05
@@ -90,6 +110,14 @@ class AgentConfig:
     control_period: float = 0.04
     start_velocity: tuple[float, float, float] = (2.0, 0.0, 0.0)
     hold_altitude: bool = True
+    gain_schedule: str = "off"
+    gain_alpha_max: float = 0.2
+    gain_drift_steps: int = 5
+    lost_strategy: str = "off"
+    lost_push_steps: int = 50
+    blackout_start: int = 0
+    blackout_steps: int = 0
+    blackout_agents: int = 0
 
     def __post_init__(self) -> None:
         alpha = _finite("alpha", self.alpha)
@@ -129,6 +157,19 @@ class AgentConfig:
         if not isinstance(self.hold_altitude, bool):
             raise ValueError(f"AgentConfig.hold_altitude must be a bool, got {self.hold_altitude!r}")
         object.__setattr__(self, "start_velocity", (start[0], start[1], start[2]))
+        if self.gain_schedule not in GAIN_SCHEDULES:
+            raise ValueError(f"AgentConfig.gain_schedule must be one of {GAIN_SCHEDULES}, got {self.gain_schedule!r}")
+        if _finite("gain_alpha_max", self.gain_alpha_max) < alpha:
+            raise ValueError(
+                f"AgentConfig.gain_alpha_max must be >= alpha ({alpha}) [m/s per step], got {self.gain_alpha_max!r}"
+            )
+        if self.lost_strategy not in LOST_STRATEGIES:
+            raise ValueError(f"AgentConfig.lost_strategy must be one of {LOST_STRATEGIES}, got {self.lost_strategy!r}")
+        for name, low in (("gain_drift_steps", 1), ("lost_push_steps", 1), ("blackout_start", 0),
+                          ("blackout_steps", 0), ("blackout_agents", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"AgentConfig.{name} must be an integer >= {low}, got {value!r}")
 
 
 class StepPhase(Enum):
@@ -242,6 +283,13 @@ class FlyingCamera:
             agent_id=self._agent_id,
         )
         self._thrust = VisionThrust(alpha=config.alpha, tau_a=config.tau_a, sigma_m=config.sigma_m)
+        self._schedule = (
+            GainSchedule(alpha=config.alpha, alpha_max=config.gain_alpha_max, drift_steps=config.gain_drift_steps)
+            if config.gain_schedule == "drift" else None
+        )
+        self._lost = (
+            LostTargetMemory(max_steps=config.lost_push_steps) if config.lost_strategy == "last_direction" else None
+        )
         self._step = 0
         self._phase = StepPhase.PREDICT
         self._velocity = np.array(config.start_velocity, dtype=float)  # v_i(k-1)
@@ -359,7 +407,14 @@ class FlyingCamera:
                 heading = np.array(_DEFAULT_HEADING)
             self._takeoff_heading = heading
         noisy = self._noise.apply(raw)
+        cfg = self._config
+        if noisy.detected and blackout_active(
+            int(step), self._agent_id, start=cfg.blackout_start, steps=cfg.blackout_steps, agents=cfg.blackout_agents
+        ):
+            noisy = NoisyDetection(DetectionStatus.DROPPED, math.nan, math.nan, noisy.pixel_count)
         thrust = self._thrust.step(noisy, q, self._camera_mounting, self._velocity)
+        if self._schedule is not None or self._lost is not None:
+            thrust = self._extended_velocity(noisy, thrust)
         self._predicted = thrust.velocity.copy()
         self._phase = StepPhase.CONSENSUS
         return PredictResult(
@@ -376,6 +431,24 @@ class FlyingCamera:
             h_y=thrust.h_y,
             predicted_velocity=thrust.velocity,
         )
+
+    def _extended_velocity(self, noisy: NoisyDetection, thrust: ThrustResult) -> ThrustResult:
+        """v'_i(k) with the options of core/extensions.py (gain schedule, lost-target memory)."""
+        alpha = self._config.alpha
+        push = gated_push(thrust.a_x, thrust.a_y, thrust.da_x, thrust.da_y, thrust.h_x, thrust.h_y)
+        if self._schedule is not None:
+            m = max(abs(thrust.a_x), abs(thrust.a_y))  # Eq. 2: |a_x| = |a_y| = m unless u or v is 0
+            alpha, drifting = self._schedule.update(noisy.detected, m)
+            if drifting:
+                push = ungated_push(thrust.a_x, thrust.a_y, thrust.h_x, thrust.h_y)
+        if self._lost is not None:
+            if noisy.detected:
+                self._lost.seen(ungated_push(thrust.a_x, thrust.a_y, thrust.h_x, thrust.h_y))
+            else:
+                push = self._lost.push()
+        velocity = self._velocity + alpha * push
+        velocity[2] = 0.0
+        return dataclasses.replace(thrust, velocity=velocity)
 
     # ----------------------------------------------------------------- round 2
     def consensus(self, step: int, predicted: Mapping[int, FloatArray | Sequence[float]]) -> FloatArray:
