@@ -172,7 +172,7 @@ def finite_vector(msg: Any, what: str, fields: str = "xyz") -> FloatArray:
     """numpy array of a Vector3/Point/Quaternion message; :class:`InputError` on NaN or inf."""
     values = np.array([float(getattr(msg, name)) for name in fields])
     if not all(math.isfinite(v) for v in values):
-        raise InputError(f"{what} holds a non-finite value {tuple(values)}")
+        raise InputError(f"{what} holds a non-finite value {tuple(float(v) for v in values)}")
     return values
 
 
