@@ -20,7 +20,6 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from flycam_msgs.msg import NeighbourReadings, VelocityShare  # noqa: E402
 from geometry_msgs.msg import TransformStamped, Vector3  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
@@ -28,6 +27,7 @@ from sensor_msgs.msg import Image  # noqa: E402
 from flycam_agent import ros_io  # noqa: E402
 from flycam_agent.geometry import look_at_optical, matrix_to_quat  # noqa: E402
 from flycam_agent.scenario import load_scenario, scenario_to_yaml  # noqa: E402
+from flycam_msgs.msg import NeighbourReadings, VelocityShare  # noqa: E402
 
 pytestmark = pytest.mark.ros
 TIMEOUT_S = 30.0
