@@ -1,0 +1,86 @@
+"""Stopping a run at any moment (SIGINT or SIGTERM to the launch script) leaves a readable bag
+holding every step up to the stop, and no process of the run.
+
+The run is T1 (2000 steps), stopped once the bag file has grown past a few hundred kB, i.e. well
+inside the run. The bag is read back with rosbags (flycam_tools.bag) and with the `mcap`
+package's own reader.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import pathlib
+import signal
+import subprocess
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from flycam_tools.bag import iter_messages, read_run
+
+from .runs import RUN_FORMATION
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+N = 6
+GROWN_BYTES = 400_000
+TIMEOUT_S = 120.0
+
+
+def _processes_mentioning(text: str) -> list[str]:
+    found = []
+    for proc in pathlib.Path("/proc").iterdir():
+        if not proc.name.isdigit() or int(proc.name) == os.getpid():
+            continue
+        try:
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmdline:
+            found.append(f"{proc.name}: {cmdline}")
+    return found
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_stop_mid_run_keeps_every_step(tmp_path: pathlib.Path, ros_env: dict[str, str], sig: int) -> None:
+    out = tmp_path / "run"
+    script = subprocess.Popen(
+        ["bash", str(RUN_FORMATION), "--out", str(out), "--scenario", "t1", "--n", str(N), "--camera", "projection"],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        bag_file: pathlib.Path | None = None
+        while time.monotonic() < deadline and script.poll() is None:
+            files = list((out / "bag").glob("*.mcap")) if (out / "bag").is_dir() else []
+            if files and files[0].stat().st_size > GROWN_BYTES:
+                bag_file = files[0]
+                break
+            time.sleep(0.1)
+        assert bag_file is not None, "the run did not get going"
+        script.send_signal(sig)
+        _, err = script.communicate(timeout=60)
+    finally:
+        if script.poll() is None:
+            script.kill()
+            script.wait()
+    assert script.returncode != 0, "a stopped run must not report success"
+    assert "interrupted" in err
+    assert _processes_mentioning(str(out)) == []
+    record = read_run(out / "bag")  # rosbags: metadata and every message readable
+    assert record.ground_truth is not None
+    steps = record.ground_truth.steps
+    assert len(steps) > 10 and list(steps) == list(range(len(steps)))
+    assert len(steps) < 2000, "the stop came after the end"
+    # every step before the stop is complete: 8 N + 2 messages (the last step may be cut)
+    per_step: collections.Counter[int] = collections.Counter()
+    for topic, _type, stamp, _msg in iter_messages(out / "bag", raw=True):
+        if topic not in ("/flycam/step_ack",) and not topic.endswith("/camera/mounting"):
+            per_step[round(stamp / 40_000_000)] += 1
+    last = max(per_step)
+    assert all(per_step[k] == 8 * N + 2 for k in range(last)), {k: c for k, c in per_step.items() if c != 8 * N + 2}
+    # the mcap package reads the file to its end as well
+    with bag_file.open("rb") as handle:
+        count = sum(1 for _ in make_reader(handle).iter_messages())
+    assert count == sum(record.message_counts.values())
