@@ -1,0 +1,77 @@
+"""N = 12 on T1, rendered, lockstep: the bag holds exactly one message of every kind per drone and step.
+
+Counted from the bag by step (the step of a message is its header stamp / dk, the stamp of step k
+being exactly k dk): N images per step for every step, exactly one goal per drone per step (and
+its ``step`` field agrees with its stamp), one of every other per-step topic, one step ack per step,
+and one latched camera mounting per drone. Run on both world implementations: each must keep the
+lockstep contract.
+"""
+
+from __future__ import annotations
+
+import collections
+import pathlib
+import re
+
+import pytest
+
+from flycam_agent.scenario import load_scenario
+from flycam_tools.bag import CLOCK_TOPIC, expected_topics, iter_messages
+
+from .runs import run_formation
+
+pytestmark = [pytest.mark.ros]
+
+N = 12
+STEPS = 60
+NS_PER_STEP = 40_000_000  # dk = 0.04 s
+MOUNTING_SUFFIX = "camera/mounting"
+_DRONE_TOPIC = re.compile(r"^/fc(\d+)/(.+)$")
+
+
+def _stamp_ns(topic: str, msg: object) -> int:
+    stamp = msg.clock if topic == CLOCK_TOPIC else msg.header.stamp  # type: ignore[attr-defined]
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+@pytest.mark.parametrize("world", ["pybullet", "kinematic"])
+def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: dict[str, str], world: str) -> None:
+    out = tmp_path / "run"
+    run_formation(out, ["--world", world, "--scenario", "t1", "--n", str(N), "--camera", "rendered", "--lockstep",
+                        "--set", f"steps={STEPS}"], env=ros_env)
+    scenario = load_scenario(out / "scenario.yaml")
+    assert (scenario.n_cameras, scenario.trajectory, scenario.camera_mode, scenario.lockstep) == (N, "T1", "rendered",
+                                                                                                  True)
+    per_step: dict[str, collections.Counter[int]] = collections.defaultdict(collections.Counter)
+    images: collections.Counter[int] = collections.Counter()
+    goals: collections.Counter[tuple[int, int]] = collections.Counter()
+    mountings: collections.Counter[int] = collections.Counter()
+    for topic, _msgtype, record_ns, msg in iter_messages(out / "bag"):
+        stamp = _stamp_ns(topic, msg)
+        match = _DRONE_TOPIC.match(topic)
+        if match and match.group(2) == MOUNTING_SUFFIX:
+            mountings[int(match.group(1))] += 1
+            continue
+        assert stamp % NS_PER_STEP == 0, f"{topic}: stamp {stamp} ns is not a step time"
+        assert record_ns == stamp, f"{topic}: recorded at {record_ns} ns, stamped {stamp} ns"
+        step = stamp // NS_PER_STEP
+        per_step[topic][step] += 1
+        if match and match.group(2) == "camera/image_raw":
+            images[step] += 1
+        elif match and match.group(2) == "goal":
+            drone = int(match.group(1))
+            assert msg.agent_id == drone and msg.step == step, f"{topic}: goal of {msg.agent_id} step {msg.step}"
+            goals[(step, drone)] += 1
+
+    every_step = set(range(STEPS))
+    assert set(images) == every_step, f"steps with images: {sorted(set(images) ^ every_step)} differ"
+    assert all(images[k] == N for k in every_step), {k: c for k, c in images.items() if c != N}
+    assert set(goals) == {(k, i) for k in every_step for i in range(1, N + 1)}
+    assert set(goals.values()) == {1}, {key: c for key, c in goals.items() if c != 1}
+    for topic in expected_topics(range(1, N + 1)):  # 8 N + 2 per-step topics and the acks
+        counts = per_step.get(topic, collections.Counter())
+        assert set(counts) == every_step and set(counts.values()) == {1}, f"{topic}: {dict(counts)}"
+    assert set(per_step) == set(expected_topics(range(1, N + 1))), "the bag holds unexpected topics"
+    assert mountings == {i: 1 for i in range(1, N + 1)}
+    print(f"{world}: {STEPS} steps x {N} drones, {sum(images.values())} images, {sum(goals.values())} goals, "
+          f"{sum(sum(c.values()) for c in per_step.values())} per-step messages")
