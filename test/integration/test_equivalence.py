@@ -25,20 +25,22 @@ from .runs import agent_outputs, run_formation
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 CASES = [
-    ("lt", 6, "rendered"),
-    ("st", 8, "projection"),
+    ("lt", 6, "rendered", []),
+    ("st", 8, "projection", []),
+    # fault injection: the same shares and images are lost in both (the draw depends on step and ids only)
+    ("t1", 6, "projection", ["--set", "steps=150", "--set", "share_loss=0.2", "--set", "image_loss=0.1"]),
 ]
 
 
-@pytest.mark.parametrize(("preset", "n", "camera"), CASES)
+@pytest.mark.parametrize(("preset", "n", "camera", "extra"), CASES)
 def test_distributed_equals_reference(tmp_path: pathlib.Path, ros_env: dict[str, str], preset: str, n: int,
-                                      camera: str) -> None:
-    args = ["--scenario", preset, "--n", str(n), "--camera", camera, "--seed", "3"]
+                                      camera: str, extra: list[str]) -> None:
+    args = ["--scenario", preset, "--n", str(n), "--camera", camera, "--seed", "3", *extra]
     run_formation(tmp_path / "run", args, env=ros_env)
     scenario = load_scenario(tmp_path / "run" / "scenario.yaml")
     reference = run_reference(scenario)
     distributed = agent_outputs(tmp_path / "run" / "bag", n)
-    assert distributed["goal_position"].shape[0] == len(reference.steps) == 200
+    assert distributed["goal_position"].shape[0] == len(reference.steps) == (scenario.steps or 200)
     for name, values in distributed.items():
         expected = getattr(reference, name)
         np.testing.assert_array_equal(values, expected, err_msg=name)  # exact, NaN == NaN

@@ -36,7 +36,7 @@ from flycam_agent.core.formation import ring_neighbours
 from flycam_agent.core.noise import DetectionStatus
 from flycam_agent.geometry import quat_to_matrix
 from flycam_agent.ros_io import InputError, drone_topic
-from flycam_agent.scenario import agent_config
+from flycam_agent.scenario import agent_config, message_loss
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare
 
 __all__ = ["AgentNode", "image_to_array", "main"]
@@ -69,6 +69,7 @@ class AgentNode(Node):
         self.agent_id = ros_io.agent_id_from_namespace(self.get_namespace())
         self.scenario = ros_io.declare_scenario(self)
         self.config = agent_config(self.scenario)
+        self.loss = message_loss(self.scenario, self.agent_id)
         self.neighbour_ids = ring_neighbours(self.scenario.n_cameras, self.agent_id, self.scenario.neighbours)
         if self.agent_id > self.scenario.n_cameras:
             raise ValueError(f"agent id {self.agent_id} is outside 1..n_cameras={self.scenario.n_cameras}")
@@ -77,7 +78,8 @@ class AgentNode(Node):
         self.predicted_result: PredictResult | None = None
         self.consensus_velocity: np.ndarray | None = None
         self.sensors: dict[str, dict[int, Any]] = {"image": {}, "odom": {}, "neighbours": {}}
-        self.shares: dict[int, dict[int, dict[int, np.ndarray]]] = {
+        # shares[kind][step][j]: v_j, or None when fault injection lost it (counts as not received)
+        self.shares: dict[int, dict[int, dict[int, np.ndarray | None]]] = {
             VelocityShare.PREDICTED: {}, VelocityShare.CONSENSUS: {},
         }
         self.rejected = 0
@@ -188,7 +190,7 @@ class AgentNode(Node):
         except InputError as err:
             self._reject(f"image of step {step}", err)
             return
-        self._buffer("image", step, image)
+        self._buffer("image", step, TargetDetection.not_detected() if self.loss.drops_image(step) else image)
 
     def _on_projection(self, msg: Detection) -> None:
         if not self._check_step(msg.step, f"projection of step {msg.step}"):
@@ -201,6 +203,8 @@ class AgentNode(Node):
                 return
             detection = TargetDetection.from_projection(u, v, image_size=self.config.image_size)
         else:
+            detection = TargetDetection.not_detected()
+        if self.loss.drops_image(msg.step):
             detection = TargetDetection.not_detected()
         self._buffer("image", msg.step, detection)
 
@@ -254,7 +258,8 @@ class AgentNode(Node):
             if neighbour in self.silent:
                 self.silent.discard(neighbour)
                 self.get_logger().info(f"drone {neighbour} is heard again (step {msg.step})")
-            self.shares[msg.kind].setdefault(msg.step, {})[neighbour] = velocity
+            lost = self.loss.drops_share(msg.step, neighbour, msg.kind)
+            self.shares[msg.kind].setdefault(msg.step, {})[neighbour] = None if lost else velocity
             self._advance()
         return handler
 
@@ -268,11 +273,11 @@ class AgentNode(Node):
     def _ordered(self, kind: int) -> dict[int, np.ndarray]:
         """Neighbour values of the step in progress, in neighbour order (fixes the float sum order)."""
         got = self.shares[kind].get(self.step, {})
-        return {j: got[j] for j in self.neighbour_ids if j in got}
+        return {j: value for j in self.neighbour_ids if (value := got.get(j)) is not None}
 
     def _shares_complete(self, kind: int) -> bool:
-        """Every neighbour that is not silent has sent its share of the step in progress."""
-        got = self._ordered(kind)
+        """Every neighbour that is not silent has sent its share of the step in progress (or it was lost)."""
+        got = self.shares[kind].get(self.step, {})
         return all(j in got for j in self.neighbour_ids if j not in self.silent)
 
     def _advance(self) -> None:
@@ -302,7 +307,7 @@ class AgentNode(Node):
         if time.monotonic() - self.waiting_since < self.scenario.share_timeout:
             return
         kind = VelocityShare.PREDICTED if self.consensus_velocity is None else VelocityShare.CONSENSUS
-        got = self._ordered(kind)
+        got = self.shares[kind].get(self.step, {})
         late = [j for j in self.neighbour_ids if j not in got and j not in self.silent]
         if not late:
             return

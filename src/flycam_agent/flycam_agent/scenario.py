@@ -31,6 +31,7 @@ from typing import Any
 import yaml
 
 from flycam_agent.core.agent import AgentConfig
+from flycam_agent.core.faults import MessageLoss
 
 __all__ = [
     "CAMERA_MODES",
@@ -40,6 +41,7 @@ __all__ = [
     "ScenarioError",
     "agent_config",
     "load_scenario",
+    "message_loss",
     "parse_assignment",
     "preset_path",
     "scenario_to_yaml",
@@ -90,6 +92,9 @@ class Scenario:
             drone keep its last goal, > 0.
         share_timeout: seconds an agent waits for a neighbour's velocity share before it goes on
             without that neighbour (until it is heard again), > 0.
+        share_loss: fault injection: probability that a neighbour's velocity share is lost on its
+            way to an agent, in [0, 1] (flycam_agent/core/faults.py).
+        image_loss: fault injection: probability that a camera image is lost, in [0, 1].
         takeoff_yaw: body heading at k = 0: "velocity" (along the start velocity; what Eq. 10
             commands at k = 0) or "target" (facing the formation centre). docs/DESIGN.md.
         gain_schedule: beyond the paper, "off" or "drift" (multi-phase mapping M,
@@ -130,6 +135,8 @@ class Scenario:
     lockstep: bool = True
     step_timeout: float = 5.0
     share_timeout: float = 1.0
+    share_loss: float = 0.0
+    image_loss: float = 0.0
     takeoff_yaw: str = "velocity"
     gain_schedule: str = "off"
     gain_alpha_max: float = 0.2
@@ -164,6 +171,8 @@ class Scenario:
         _require(self.seed >= 0, "seed", self.seed, "must be >= 0")
         _require(self.step_timeout > 0, "step_timeout", self.step_timeout, "must be > 0 [s]")
         _require(self.share_timeout > 0, "share_timeout", self.share_timeout, "must be > 0 [s]")
+        _require(0 <= self.share_loss <= 1, "share_loss", self.share_loss, "must be in [0, 1]")
+        _require(0 <= self.image_loss <= 1, "image_loss", self.image_loss, "must be in [0, 1]")
         _require(self.camera_mode in CAMERA_MODES, "camera_mode", self.camera_mode, f"must be one of {CAMERA_MODES}")
         _require(
             self.heading_mode in HEADING_MODES, "heading_mode", self.heading_mode, f"must be one of {HEADING_MODES}"
@@ -302,6 +311,12 @@ def load_scenario(
 def scenario_to_yaml(scenario: Scenario) -> str:
     """The resolved scenario as a params YAML file (round-trips through :func:`load_scenario`)."""
     return yaml.safe_dump({"/**": {"ros__parameters": scenario.as_dict()}}, sort_keys=False)
+
+
+def message_loss(scenario: Scenario, agent_id: int) -> MessageLoss:
+    """The fault-injection loss model of the messages agent ``agent_id`` receives."""
+    return MessageLoss(share_loss=scenario.share_loss, image_loss=scenario.image_loss, seed=scenario.seed,
+                       agent_id=agent_id)
 
 
 def agent_config(scenario: Scenario) -> AgentConfig:

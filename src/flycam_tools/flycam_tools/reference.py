@@ -23,13 +23,17 @@ import numpy as np
 from flycam_agent.core.agent import FlyingCamera
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.geometry import FloatArray, quat_to_matrix
-from flycam_agent.scenario import Scenario, agent_config
+from flycam_agent.scenario import Scenario, agent_config, message_loss
 from flycam_tools.metrics import DetectionSeries, GroundTruthSeries
 from flycam_world.bridge import world_config
 from flycam_world.core.cameras import TargetProjection
 from flycam_world.core.scene import DroneGoal, GroundTruth, World
 
 __all__ = ["RunArrays", "detection_of_projection", "run_reference"]
+
+# VelocityShare.PREDICTED / CONSENSUS (flycam_msgs), the kinds the fault injection draws for
+SHARE_PREDICTED = 0
+SHARE_CONSENSUS = 1
 
 
 def detection_of_projection(projection: TargetProjection, image_size: int) -> TargetDetection:
@@ -110,6 +114,7 @@ def run_reference(
         agents = {
             i: FlyingCamera(config, i, neighbours[i], world.camera_mountings[i], scenario.seed) for i in ids
         }
+        losses = {i: message_loss(scenario, i) for i in ids}
         total = world.total_steps
         while not world.done:
             k = world.step
@@ -120,7 +125,9 @@ def run_reference(
             for i in ids:
                 seen = observation.agents[i]
                 attitude = seen.odometry.orientation
-                if seen.image is not None:
+                if losses[i].drops_image(k):
+                    result = agents[i].predict(k, attitude_xyzw=attitude, detection=TargetDetection.not_detected())
+                elif seen.image is not None:
                     result = agents[i].predict(k, attitude_xyzw=attitude, image=seen.image)
                 else:
                     assert seen.projection is not None
@@ -129,7 +136,11 @@ def run_reference(
                 predicted[i] = result.predicted_velocity
                 status.append(int(result.status))
                 uv.append((result.u, result.v))
-            consensus = {i: agents[i].consensus(k, {j: predicted[j] for j in neighbours[i]}) for i in ids}
+            consensus = {
+                i: agents[i].consensus(k, {j: predicted[j] for j in neighbours[i]
+                                           if not losses[i].drops_share(k, j, SHARE_PREDICTED)})
+                for i in ids
+            }
             goals: dict[int, DroneGoal] = {}
             heading, position, branch = [], [], []
             for i in ids:
@@ -137,7 +148,8 @@ def run_reference(
                 goal = agents[i].decide(
                     k, position_odom=seen.odometry.position,
                     relative_positions={j: seen.neighbours[j] for j in neighbours[i] if j in seen.neighbours},
-                    consensus={j: consensus[j] for j in neighbours[i]},
+                    consensus={j: consensus[j] for j in neighbours[i]
+                               if not losses[i].drops_share(k, j, SHARE_CONSENSUS)},
                 )
                 goals[i] = DroneGoal(position=goal.position, velocity=goal.feedforward_velocity, heading=goal.heading)
                 position.append(goal.position)
