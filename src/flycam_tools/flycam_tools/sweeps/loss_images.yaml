@@ -1,0 +1,11 @@
+# Reliability: image loss by fault injection (image_loss), LT and T1, N = 6, hold heading,
+# projection camera; the fraction of lost images 0, 5, 10, 20 %, three seeds.
+name: loss_images
+scenario: lt
+set:
+  camera_mode: projection
+  heading_mode: hold
+grid:
+  trajectory: [LT, T1]
+  image_loss: [0.0, 0.05, 0.1, 0.2]
+  seed: [0, 1, 2]
