@@ -9,7 +9,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from bagfixtures import border_case_ground_truth, write_run
 
 from flycam_agent.geometry import look_at_optical, project_points
 from flycam_tools import director
@@ -173,7 +172,8 @@ def test_cli_errors_are_one_line(
 ) -> None:
     bag = tmp_path / "run"
     if make == "no_detections":
-        write_run(bag, border_case_ground_truth(), None)
+        with open_run_writer(bag, scenario_yaml="", version="test") as writer:
+            write_ground_truth(writer, ring_run()[0])
     elif make == "ok":
         write_ring_bag(bag, images=False)
     assert director.main([str(bag), "--out", str(tmp_path / "d"), *args]) == 2
