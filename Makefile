@@ -6,13 +6,14 @@ SHELL := /bin/bash
 RUN_ARGS ?=
 TEST_ARGS ?=
 
-.PHONY: all setup run test lint colcon clean help
+.PHONY: all setup run test lint colcon clean help figures
 
 help:
 	@echo "make run   - a formation run (N=6, LT, lockstep, rendered): bag + judge report under runs/"
 	@echo "make test  - lint + the whole test suite"
 	@echo "make setup - only the setup (venv, wheels, flycam_msgs build)"
 	@echo "make lint  - ruff + mypy"
+	@echo "make figures - the paper's experiment figures (sweeps, cached in runs/sweep-cache) into docs/figures"
 	@echo "make clean - remove build/, install/, runs/ (keeps .venv)"
 
 setup:
@@ -23,6 +24,9 @@ run: setup
 
 test: setup
 	@launch_scripts/run_tests.sh $(TEST_ARGS)
+
+figures: setup
+	@source launch_scripts/env.sh && python -m flycam_tools.figures --cache runs/sweep-cache --out docs/figures $(FIGURES_ARGS)
 
 lint: setup
 	@source launch_scripts/env.sh && ruff check src test launch_scripts benchmarks && mypy

@@ -29,6 +29,7 @@ setup(
             "flycam-director = flycam_tools.director:main",
             "flycam-live-judge = flycam_tools.live_judge:main",
             "flycam-sweep = flycam_tools.sweep:main",
+            "flycam-figures = flycam_tools.figures:main",
         ],
     },
 )

@@ -437,10 +437,7 @@ class FlyingCamera:
         alpha = self._config.alpha
         push = gated_push(thrust.a_x, thrust.a_y, thrust.da_x, thrust.da_y, thrust.h_x, thrust.h_y)
         if self._schedule is not None:
-            m = max(abs(thrust.a_x), abs(thrust.a_y))  # Eq. 2: |a_x| = |a_y| = m unless u or v is 0
-            alpha, drifting = self._schedule.update(noisy.detected, m)
-            if drifting:
-                push = ungated_push(thrust.a_x, thrust.a_y, thrust.h_x, thrust.h_y)
+            alpha = self._schedule.update(noisy.detected, thrust.a_x, thrust.a_y)
         if self._lost is not None:
             if noisy.detected:
                 self._lost.seen(ungated_push(thrust.a_x, thrust.a_y, thrust.h_x, thrust.h_y))

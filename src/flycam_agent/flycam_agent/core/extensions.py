@@ -6,10 +6,11 @@
   The standard Eq. 3-4 push only acts while |a| grows, so a target that keeps sitting far from
   the image centre (the formation is too slow or too fast) gets no correction once |a| stops
   growing. :class:`GainSchedule` counts the consecutive detected steps with m >= ``DRIFT_GAIN_M``
-  (Eq. 1). After ``drift_steps`` of them the agent is *drifting*: the push is applied without the
-  Eq. 3 gate and the gain grows by ``GAIN_GROWTH`` per step up to ``alpha_max``. When the target
-  is near the centre (m < ``CENTRE_GAIN_M``) the gain shrinks by the same factor back to alpha.
-  In between, Eq. 4 runs unchanged with the current gain.
+  (Eq. 1). After ``drift_steps`` of them the agent is *drifting* and the gain alpha of Eq. 4 grows
+  by ``GAIN_GROWTH`` per step up to ``alpha_max``; when the target is near the centre
+  (m < ``CENTRE_GAIN_M``) the gain shrinks by the same factor back to alpha; in between it is
+  kept. Eq. 3's gate stays: it is the only damping of the loop (pushing on the offset alone, without
+  the gate, made the formation overshoot: LT N=6 hold, mean view ratio 0.36-0.56 against 0.97-1.0).
 - **Lost-target memory** (``lost_strategy = "last_direction"``): no global position is needed, only
   the agent's own image. The agent remembers the ground direction of its last detection's push
   a_x h_x + a_y h_y (where the target was when it was last seen) and, while it does not detect the
@@ -56,7 +57,7 @@ DRIFT_GAIN_M = 0.5
 CENTRE_GAIN_M = 0.1
 """Eq. 1 gain m below which the target counts as centred (|x~| < ~3.2 px at Sigma_m = 50)."""
 
-GAIN_GROWTH = 1.25
+GAIN_GROWTH = 1.05
 """Factor per step by which the scheduled gain grows while drifting and shrinks near the centre."""
 
 
@@ -109,18 +110,19 @@ class GainSchedule:
         """True while the target has been far from the centre for ``drift_steps`` detections in a row."""
         return self._far_count >= self._drift_steps
 
-    def update(self, detected: bool, m: float) -> tuple[float, bool]:
-        """Advance one step with the Eq. 1 gain m of this step's detection.
+    def update(self, detected: bool, a_x: float, a_y: float) -> float:
+        """Advance one step with the Eq. 2 thrusts (a_x, a_y) of this step (0 without detection).
 
         Returns:
-            (gain [m/s per step], drifting) to use at this step; without a detection the count
-            restarts and the gain is kept.
+            the gain [m/s per step] for this step's Eq. 4. Without a detection the count restarts
+            and the gain is kept.
         """
+        if not (math.isfinite(a_x) and math.isfinite(a_y)):
+            raise ValueError(f"the Eq. 2 thrusts must be finite, got ({a_x!r}, {a_y!r})")
         if not detected:
             self._far_count = 0
-            return self._gain, False
-        if not math.isfinite(m) or m < 0.0:
-            raise ValueError(f"the Eq. 1 gain m must be finite and >= 0, got {m!r}")
+            return self._gain
+        m = max(abs(a_x), abs(a_y))  # Eq. 2: |a_x| = |a_y| = m unless u or v is exactly 0
         if m >= DRIFT_GAIN_M:
             self._far_count += 1
         else:
@@ -129,7 +131,7 @@ class GainSchedule:
             self._gain = min(self._alpha_max, max(self._gain, self._alpha) * GAIN_GROWTH)
         elif m < CENTRE_GAIN_M:
             self._gain = max(self._alpha, self._gain / GAIN_GROWTH)
-        return self._gain, self.drifting
+        return self._gain
 
 
 class LostTargetMemory:

@@ -1,0 +1,556 @@
+"""``flycam-figures``: the paper's experiment figures (Sec. VI, Figs. 4-7 and 9) and the beyond-the-paper ones.
+
+Reads the results of the shipped sweeps (``flycam_tools/sweeps/fig*.yaml`` and ``beyond_*.yaml``) from the
+sweep cache, runs the missing ones through :func:`flycam_tools.sweep.run_sweep` (unless ``--no-run``),
+and writes one PNG per figure plus ``tables.md`` (the numbers behind them) into the output directory::
+
+    flycam-figures [--cache runs/sweep-cache] [--out docs/figures] [--jobs J] [--no-run] [--only fig4,fig9]
+
+A cached result is found by its key (:func:`flycam_tools.sweep.cache_key`) or, failing that, by content:
+a stored result whose scenario equals the wanted one on every stored key, the wanted scenario's other
+keys being at their defaults (fields added to :class:`~flycam_agent.scenario.Scenario` later with
+defaults that keep the behaviour, so older results stay usable). Figures whose runs are missing are
+skipped with a note (``--no-run``). The wall time is printed at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import pathlib
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from flycam_agent.scenario import Scenario
+from flycam_tools.errors import FlycamError
+from flycam_tools.sweep import DEFAULT_CACHE, Sweep, cache_key, load_sweep, run_sweep, sweep_file
+
+__all__ = [
+    "FIGURES",
+    "ResultIndex",
+    "Results",
+    "lost_recovery",
+    "main",
+    "make_figures",
+    "moving_mean",
+]
+
+PROG = "flycam-figures"
+DEFAULT_OUT = pathlib.Path("docs") / "figures"
+DPI = 110
+PANEL_IN = (4.6, 3.4)  # width, height of one panel [in]
+RATIO_YLIM = (-0.03, 1.05)
+SMOOTH_STEPS = 25  # moving mean of long ratio series: 1 s at dk = 0.04 s
+SMOOTH_MIN_STEPS = 400  # series longer than this are drawn smoothed (the raw 1/N steps blur into a band)
+N_COLOURS = {6: "tab:blue", 8: "tab:orange", 10: "tab:green", 12: "tab:red"}
+HEADINGS = ("goal", "velocity", "hold")
+HEADING_MARKERS = {"goal": "o", "velocity": "s", "hold": "^"}
+SPEED_COLOURS = {0.0: "cyan", 0.5: "black", 1.0: "green", 2.0: "gold", 3.0: "tab:orange", 4.0: "magenta",
+                 5.0: "tab:blue"}
+"""Start speed [m/s] -> colour, after the paper's Fig. 9 legend (cyan 0, dotted black 0.5, green 1, magenta 4,
+dotted blue 5; the paper's colours for 2 and 3 m/s are lost in the text)."""
+DOTTED_SPEEDS = (0.5, 5.0)
+FULL_RATIO = 1.0
+
+
+# ----------------------------------------------------------------------------------------------- results
+class ResultIndex:
+    """The results stored in a sweep cache directory, found by key or by content (module docstring)."""
+
+    def __init__(self, cache: pathlib.Path) -> None:
+        self._cache = cache
+        self._defaults = {f.name: f.default for f in dataclasses.fields(Scenario)}
+        self._stored: list[tuple[dict[str, Any], pathlib.Path]] | None = None
+
+    def _scan(self) -> list[tuple[dict[str, Any], pathlib.Path]]:
+        if self._stored is None:
+            self._stored = []
+            for path in sorted(self._cache.glob("*.json")):
+                try:
+                    scenario = json.loads(path.read_text(encoding="utf-8")).get("scenario")
+                except (OSError, json.JSONDecodeError):
+                    continue
+                if isinstance(scenario, dict):
+                    self._stored.append((scenario, path))
+        return self._stored
+
+    def find(self, scenario: Scenario) -> pathlib.Path | None:
+        """Path of the stored result of ``scenario``, or None."""
+        exact = self._cache / f"{cache_key(scenario)}.json"
+        if exact.is_file():
+            return exact
+        wanted = scenario.as_dict()
+        for stored, path in self._scan():
+            if set(stored) - set(wanted):
+                continue
+            if all(stored[k] == v if k in stored else v == self._defaults[k] for k, v in wanted.items()):
+                return path
+        return None
+
+    def forget(self) -> None:
+        """Drop the content index (after new results were written)."""
+        self._stored = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Results:
+    """The runs of one sweep: grid values and result dict (summary + ``series``), in grid order."""
+
+    sweep: Sweep
+    rows: tuple[tuple[dict[str, Any], dict[str, Any]], ...]
+
+    def select(self, **values: Any) -> list[tuple[dict[str, Any], dict[str, Any]]]:
+        """The rows whose grid values (or fixed scenario values) equal ``values``."""
+        out = []
+        for grid, result in self.rows:
+            scenario = result.get("scenario", {})
+            if all(grid.get(k, scenario.get(k)) == v for k, v in values.items()):
+                out.append((grid, result))
+        return out
+
+    def one(self, **values: Any) -> dict[str, Any]:
+        """The single row matching ``values`` (ValueError if there is not exactly one)."""
+        rows = self.select(**values)
+        if len(rows) != 1:
+            raise ValueError(f"{self.sweep.name}: {len(rows)} runs match {values}, expected 1")
+        return rows[0][1]
+
+    def values(self, axis: str) -> list[Any]:
+        """The distinct values of grid axis ``axis``, in grid order."""
+        seen: list[Any] = []
+        for grid, _ in self.rows:
+            if grid[axis] not in seen:
+                seen.append(grid[axis])
+        return seen
+
+
+def load_results(
+    name: str, index: ResultIndex, *, cache: pathlib.Path, run: bool, jobs: int | None
+) -> Results | None:
+    """The results of shipped sweep ``name``; missing runs are run (``run``) or the sweep is skipped (None)."""
+    sweep = load_sweep(sweep_file(name))
+    found = [index.find(scenario) for _, scenario in sweep.runs]
+    missing = tuple(run_ for run_, path in zip(sweep.runs, found, strict=True) if path is None)
+    if missing:
+        if not run:
+            print(f"{PROG}: {name}: {len(missing)} of {len(sweep.runs)} runs not in {cache}; skipped", file=sys.stderr)
+            return None
+        run_sweep(Sweep(name=sweep.name, axes=sweep.axes, runs=missing), cache=cache, jobs=jobs)
+        index.forget()
+        found = [index.find(scenario) for _, scenario in sweep.runs]
+    rows = []
+    for (grid, _), path in zip(sweep.runs, found, strict=True):
+        if path is None:
+            raise FlycamError(f"{name}: run {grid} is still missing from {cache} after running it")
+        rows.append((grid, json.loads(path.read_text(encoding="utf-8"))))
+    return Results(sweep=sweep, rows=tuple(rows))
+
+
+# ----------------------------------------------------------------------------------------------- helpers
+def moving_mean(values: Sequence[float], window: int) -> np.ndarray:
+    """Centred moving mean over ``window`` samples (shorter at the ends, same length as ``values``)."""
+    if window < 1:
+        raise ValueError(f"window must be >= 1 sample, got {window}")
+    x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        return x
+    kernel = np.ones(window)
+    total = np.convolve(x, kernel, mode="same")
+    count = np.convolve(np.ones_like(x), kernel, mode="same")
+    return np.asarray(total / count)
+
+
+def lost_recovery(ratio: Sequence[float], *, start: int, steps: int) -> dict[str, float | int | None]:
+    """Recovery from a forced loss of detections over steps ``start .. start + steps - 1``.
+
+    Args:
+        ratio: view ratio per step (index = step, from 0).
+        start: first blacked-out step.
+        steps: blackout length [steps], >= 1.
+
+    Returns:
+        ``before``: ratio at ``start - 1`` (1.0 if start is 0); ``min_after``: lowest ratio from
+        ``start`` to the end; ``recovery_steps``: steps after the blackout's end until the ratio is back
+        at ``before`` and stays there for ``SMOOTH_STEPS`` steps (0 if it never dropped below; None if
+        it never recovers within the run).
+    """
+    if steps < 1:
+        raise ValueError(f"blackout steps must be >= 1, got {steps}")
+    r = np.asarray(ratio, dtype=float)
+    end = start + steps
+    if not 0 <= start < end <= r.size:
+        raise ValueError(f"blackout {start}..{end - 1} is outside the run of {r.size} steps")
+    before = float(r[start - 1]) if start > 0 else FULL_RATIO
+    after = r[start:]
+    recovered: int | None = None
+    if np.all(after >= before):
+        recovered = 0
+    else:
+        for k in range(end, r.size):
+            if np.all(r[k: k + SMOOTH_STEPS] >= before) and k + SMOOTH_STEPS <= r.size:
+                recovered = k - end
+                break
+    return {"before": before, "min_after": float(after.min()), "recovery_steps": recovered}
+
+
+def _figure(rows: int, cols: int) -> tuple[Figure, np.ndarray]:
+    fig = Figure(figsize=(PANEL_IN[0] * cols, PANEL_IN[1] * rows), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.atleast_2d(np.asarray(fig.subplots(rows, cols, squeeze=False)))
+    return fig, axes
+
+
+def _save(fig: Figure, out: pathlib.Path) -> pathlib.Path:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    return out
+
+
+def _ratio_axes(ax: Axes, xlabel: str) -> None:
+    ax.set_ylim(*RATIO_YLIM)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("ratio of cameras viewing the target")
+    ax.grid(alpha=0.3)
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.3f}"
+    return str(value)
+
+
+def _table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_fmt(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------------------- figures
+def fig4(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Paper Fig. 4: view ratio over time on T1 and T2 per N; one row per heading mode."""
+    res = results["fig4_ratio_t1_t2"]
+    headings = res.values("heading_mode")
+    trajectories = res.values("trajectory")
+    fig, axes = _figure(len(headings), len(trajectories))
+    table = []
+    for r, heading in enumerate(headings):
+        for c, traj in enumerate(trajectories):
+            ax = axes[r, c]
+            for grid, result in res.select(heading_mode=heading, trajectory=traj):
+                n = grid["n_cameras"]
+                ratio = result["series"]["view_ratio"]
+                y = moving_mean(ratio, SMOOTH_STEPS) if len(ratio) > SMOOTH_MIN_STEPS else np.asarray(ratio)
+                ax.plot(result["series"]["step"], y, color=N_COLOURS.get(n), lw=1.0,
+                        label=f"N={n} (mean {result['view_ratio_mean']:.2f})")
+                table.append((traj, heading, n, result["view_ratio_mean"], result["view_ratio_min"],
+                              result["first_step_below_one"], result["centre_distance_mean"]))
+            _ratio_axes(ax, "time step k")
+            ax.set_title(f"{traj}, heading {heading}: view ratio ({SMOOTH_STEPS}-step mean)", fontsize="medium")
+            ax.legend(fontsize="small", loc="lower left")
+    fig.suptitle("Fig. 4: ratio of cameras viewing the target over time (projection camera)")
+    text = _table(("trajectory", "heading", "N", "mean ratio", "min ratio", "first step < 1",
+                   "mean centre-target distance [m]"), table)
+    return [_save(fig, out / "fig4_ratio_t1_t2.png")], text
+
+
+def _sensitivity(
+    res: Results, axis: str, xlabel: str, title: str, path: pathlib.Path, *, log_x: bool
+) -> tuple[list[pathlib.Path], str]:
+    trajectories = res.values("trajectory")
+    fig, axes = _figure(1, len(trajectories))
+    table = []
+    for c, traj in enumerate(trajectories):
+        ax = axes[0, c]
+        for n in res.values("n_cameras"):
+            rows = res.select(trajectory=traj, n_cameras=n)
+            x = [grid[axis] for grid, _ in rows]
+            mean = [result["view_ratio_mean"] for _, result in rows]
+            low = [result["view_ratio_min"] for _, result in rows]
+            colour = N_COLOURS.get(n)
+            ax.plot(x, mean, "-o", color=colour, label=f"N={n} mean")
+            ax.plot(x, low, ":x", color=colour, ms=8, label=f"N={n} min")
+            table += [(traj, n, xv, m, lo) for xv, m, lo in zip(x, mean, low, strict=True)]
+        if log_x:
+            ax.set_xscale("log", base=2)
+            ax.set_xticks(res.values(axis), [str(v) for v in res.values(axis)])
+        _ratio_axes(ax, xlabel)
+        ax.set_title(f"{traj}: mean (o) and minimum (x) ratio", fontsize="medium")
+        ax.legend(fontsize="small")
+    fig.suptitle(title)
+    return [_save(fig, path)], _table(("trajectory", "N", axis, "mean ratio", "min ratio"), table)
+
+
+def fig5(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Paper Fig. 5: mean and minimum view ratio against alpha (Eq. 4)."""
+    return _sensitivity(results["fig5_alpha"], "alpha", "alpha (Eq. 4) [m/s per step]",
+                        "Fig. 5: sensitivity to alpha (heading hold, projection camera)",
+                        out / "fig5_alpha.png", log_x=True)
+
+
+def fig6(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Paper Fig. 6: mean and minimum view ratio against tau_a (Eq. 3)."""
+    return _sensitivity(results["fig6_tau"], "tau_a", "tau_a (Eq. 3) [steps]",
+                        "Fig. 6: sensitivity to tau_a (heading hold, projection camera)",
+                        out / "fig6_tau.png", log_x=True)
+
+
+def fig7(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Paper Fig. 7: mean and minimum view ratio against p_n (a, b) and p_m (c, d); spread over seeds."""
+    panels = (("fig7_noise", "noise_pn", "p_n (sigma_n = p_n W) [-]"), ("fig7_miss", "miss_pm", "p_m [-]"))
+    trajectories = results["fig7_noise"].values("trajectory")
+    fig, axes = _figure(len(panels), len(trajectories))
+    table = []
+    letters = iter("abcd")
+    for r, (name, axis, xlabel) in enumerate(panels):
+        res = results[name]
+        for c, traj in enumerate(trajectories):
+            ax = axes[r, c]
+            xs = res.values(axis)
+            for key, marker, label in (("view_ratio_mean", "o", "mean"), ("view_ratio_min", "x", "min")):
+                per_x = [[result[key] for _, result in res.select(trajectory=traj, **{axis: x})] for x in xs]
+                centre = [float(np.mean(v)) for v in per_x]
+                err = np.array([[c_ - min(v) for c_, v in zip(centre, per_x, strict=True)],
+                                [max(v) - c_ for c_, v in zip(centre, per_x, strict=True)]])
+                ax.errorbar(xs, centre, yerr=err, fmt=f"-{marker}", capsize=3, ms=7,
+                            label=f"{label} (seed mean, bar = seed range)")
+                if key == "view_ratio_mean":
+                    mins = [[result["view_ratio_min"] for _, result in res.select(trajectory=traj, **{axis: x})]
+                            for x in xs]
+                    table += [(traj, axis, x, float(np.mean(v)), min(v), max(v), float(np.mean(m)))
+                              for x, v, m in zip(xs, per_x, mins, strict=True)]
+            _ratio_axes(ax, xlabel)
+            ax.set_title(f"({next(letters)}) {traj}, N = 6", fontsize="medium")
+            ax.legend(fontsize="small")
+    fig.suptitle("Fig. 7: detection noise (a, b) and missed detections (c, d) (heading hold, projection camera)")
+    header = ("trajectory", "parameter", "value", "mean ratio (seed mean)", "seed min", "seed max", "min ratio")
+    return [_save(fig, out / "fig7_noise.png")], _table(header, table)
+
+
+def _speed_panels(results: Iterable[Results], title: str, path: pathlib.Path, **fixed: Any) -> list[pathlib.Path]:
+    merged = [row for res in results for row in res.select(**fixed)]
+    trajectories = list(dict.fromkeys(grid["trajectory"] for grid, _ in merged))
+    ns = sorted({grid["n_cameras"] for grid, _ in merged})
+    fig, axes = _figure(len(ns), len(trajectories))
+    for r, n in enumerate(ns):
+        for c, traj in enumerate(trajectories):
+            ax = axes[r, c]
+            rows = [(g, res) for g, res in merged if g["trajectory"] == traj and g["n_cameras"] == n]
+            for grid, result in rows:
+                v0 = float(grid["start_speed"])
+                series = result["series"]
+                ax.plot(series["time"], series["formation_speed"], color=SPEED_COLOURS.get(v0, "grey"), lw=1.0,
+                        ls=":" if v0 in DOTTED_SPEEDS else "-", label=f"v(0) = {v0:g} m/s")
+            if rows:
+                series = rows[0][1]["series"]
+                ax.plot(series["time"], series["target_speed"], color="navy", lw=2.2, label="target")
+            ax.set_xlabel("time t [s]")
+            ax.set_ylabel("mean formation speed [m/s]")
+            ax.set_title(f"{traj}, {n} FC", fontsize="medium")
+            ax.grid(alpha=0.3)
+            if r == 0 and c == 0:
+                ax.legend(fontsize="x-small", ncol=2)
+    fig.suptitle(title)
+    return [_save(fig, path)]
+
+
+def _speed_table(results: Iterable[Results], **fixed: Any) -> str:
+    table = []
+    for res in results:
+        for grid, result in res.select(**fixed):
+            table.append((grid["trajectory"], grid["n_cameras"], grid["start_speed"], result["view_ratio_mean"],
+                          result["view_ratio_min"], result["formation_speed_mean"], result["target_speed_mean"],
+                          result["centre_distance_max"]))
+    return _table(("trajectory", "N", "start speed [m/s]", "mean ratio", "min ratio", "mean formation speed [m/s]",
+                   "mean target speed [m/s]", "max centre-target distance [m]"), table)
+
+
+def fig9(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Paper Fig. 9: mean formation speed over time for start speeds 0 .. 5 m/s, N = 6 and 10."""
+    both = [results["fig9_speed_short"], results["fig9_speed_long"]]
+    paths = _speed_panels(both, "Fig. 9: formation speed for start speeds 0-5 m/s (heading hold; T1, T2: first "
+                          "1000 steps)", out / "fig9_speed.png")
+    return paths, _speed_table(both)
+
+
+def beyond_heading(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Beyond (a) and the projection check: mean ratio per heading mode on LT/ST; rendered runs overlaid."""
+    proj = results["beyond_heading"]
+    rendered = results.get("beyond_rendered_check")
+    trajectories = proj.values("trajectory")
+    fig, axes = _figure(1, len(trajectories))
+    table = []
+    for c, traj in enumerate(trajectories):
+        ax = axes[0, c]
+        for heading in proj.values("heading_mode"):
+            rows = proj.select(trajectory=traj, heading_mode=heading)
+            ns = [g["n_cameras"] for g, _ in rows]
+            ax.plot(ns, [r["view_ratio_mean"] for _, r in rows], "-", marker=HEADING_MARKERS[heading],
+                    label=f"{heading}: mean (projection)")
+            ax.plot(ns, [r["view_ratio_min"] for _, r in rows], ":", marker=HEADING_MARKERS[heading], mfc="none",
+                    label=f"{heading}: min (projection)")
+            for grid, result in rows:
+                row: list[Any] = [traj, heading, grid["n_cameras"], result["view_ratio_mean"],
+                                  result["view_ratio_min"]]
+                match = rendered.select(trajectory=traj, heading_mode=heading,
+                                        n_cameras=grid["n_cameras"]) if rendered else []
+                if match:
+                    other = match[0][1]
+                    diff = np.abs(np.subtract(result["series"]["view_ratio"], other["series"]["view_ratio"]))
+                    row += [other["view_ratio_mean"], other["view_ratio_min"], int(np.count_nonzero(diff))]
+                    ax.plot([grid["n_cameras"]], [other["view_ratio_mean"]], "k+", ms=12, mew=1.5)
+                else:
+                    row += [None, None, None]
+                table.append(row)
+        ax.plot([], [], "k+", ms=12, mew=1.5, label="mean (rendered)")
+        ax.set_xticks(proj.values("n_cameras"))
+        _ratio_axes(ax, "number of cameras N")
+        ax.set_title(f"{traj}: view ratio per heading mode", fontsize="medium")
+        ax.legend(fontsize="x-small", loc="lower left")
+    fig.suptitle("Heading modes (SPEC 4) on LT and ST, default parameters; + = rendered camera run")
+    header = ("trajectory", "heading", "N", "mean (proj.)", "min (proj.)", "mean (rendered)", "min (rendered)",
+              "steps whose ratio differs")
+    return [_save(fig, out / "fig_beyond_heading.png")], _table(header, table)
+
+
+def beyond_schedule(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Beyond (b): the drift gain schedule against the paper's single mapping, per start speed."""
+    both = [results["beyond_schedule_short"], results["beyond_schedule_long"]]
+    merged = [row for res in both for row in res.rows]
+    trajectories = list(dict.fromkeys(g["trajectory"] for g, _ in merged))
+    fig, axes = _figure(1, len(trajectories))
+    table = []
+    for c, traj in enumerate(trajectories):
+        ax = axes[0, c]
+        for n in sorted({g["n_cameras"] for g, _ in merged}):
+            for schedule, ls in (("off", "-"), ("drift", "--")):
+                rows = [(g, r) for g, r in merged
+                        if g["trajectory"] == traj and g["n_cameras"] == n and g["gain_schedule"] == schedule]
+                ax.plot([g["start_speed"] for g, _ in rows], [r["view_ratio_mean"] for _, r in rows], ls,
+                        marker="o", color=N_COLOURS.get(n), label=f"N={n}, schedule {schedule}")
+                table += [(traj, n, g["start_speed"], schedule, r["view_ratio_mean"], r["view_ratio_min"],
+                           r["formation_speed_mean"], r["target_speed_mean"]) for g, r in rows]
+        _ratio_axes(ax, "start speed v(0) [m/s]")
+        ax.set_ylabel("mean ratio of cameras viewing the target")
+        ax.set_title(f"{traj}: paper's M (solid) vs drift schedule (dashed)", fontsize="medium")
+        ax.legend(fontsize="x-small", loc="lower left")
+    fig.suptitle("Multi-phase mapping (gain schedule, alpha 0.05 -> max 0.1) against start speed (heading hold)")
+    paths = [_save(fig, out / "fig_beyond_schedule.png")]
+    paths += _speed_panels(both, "Formation speed with the drift gain schedule (heading hold)",
+                           out / "fig_beyond_schedule_speed.png", gain_schedule="drift")
+    header = ("trajectory", "N", "start speed [m/s]", "schedule", "mean ratio", "min ratio",
+              "mean formation speed [m/s]", "mean target speed [m/s]")
+    return paths, _table(header, table)
+
+
+def beyond_lost(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Beyond (c): view ratio around a forced loss of every detection, with and without the lost-target memory."""
+    res = results["beyond_lost"]
+    ns = res.values("n_cameras")
+    lengths = res.values("blackout_steps")
+    fig, axes = _figure(len(ns), len(lengths))
+    table = []
+    for r, n in enumerate(ns):
+        for c, length in enumerate(lengths):
+            ax = axes[r, c]
+            start = 0
+            for grid, result in res.select(n_cameras=n, blackout_steps=length):
+                scenario = result["scenario"]
+                start = int(scenario["blackout_start"])
+                strategy = grid["lost_strategy"]
+                ratio = result["series"]["view_ratio"]
+                ax.plot(result["series"]["step"], ratio, lw=1.2, ls="-" if strategy == "off" else "--",
+                        label=f"lost strategy {strategy}")
+                rec = lost_recovery(ratio, start=start, steps=int(length))
+                table.append((n, length, strategy, rec["before"], rec["min_after"], rec["recovery_steps"],
+                              result["view_ratio_mean"]))
+            ax.axvspan(start, start + int(length), color="grey", alpha=0.25, label="detections forced lost")
+            _ratio_axes(ax, "time step k")
+            ax.set_title(f"T1, N={n}: all detections lost for {length} steps", fontsize="medium")
+            ax.legend(fontsize="x-small", loc="lower left")
+    fig.suptitle("Forced loss of the target (p_m = 1 from step 230, T1's first turn), heading hold")
+    header = ("N", "blackout [steps]", "lost strategy", "ratio before", "min ratio after start",
+              "steps to recover after the blackout", "mean ratio (600 steps)")
+    return [_save(fig, out / "fig_beyond_lost.png")], _table(header, table)
+
+
+FigureMaker = Callable[[Mapping[str, Results], pathlib.Path], tuple[list[pathlib.Path], str]]
+
+FIGURES: dict[str, tuple[tuple[str, ...], FigureMaker]] = {
+    "fig4": (("fig4_ratio_t1_t2",), fig4),
+    "fig5": (("fig5_alpha",), fig5),
+    "fig6": (("fig6_tau",), fig6),
+    "fig7": (("fig7_noise", "fig7_miss"), fig7),
+    "fig9": (("fig9_speed_short", "fig9_speed_long"), fig9),
+    "beyond_heading": (("beyond_heading", "beyond_rendered_check"), beyond_heading),
+    "beyond_schedule": (("beyond_schedule_short", "beyond_schedule_long"), beyond_schedule),
+    "beyond_lost": (("beyond_lost",), beyond_lost),
+}
+"""Figure name -> (the shipped sweeps it reads, the function drawing it)."""
+
+
+def make_figures(
+    *, cache: pathlib.Path, out: pathlib.Path, run: bool = True, jobs: int | None = None,
+    only: Sequence[str] | None = None,
+) -> list[pathlib.Path]:
+    """Draw the figures (all, or those named in ``only``) into ``out``; write ``out/tables.md``; return the paths."""
+    names = list(FIGURES) if not only else list(only)
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown:
+        raise FlycamError(f"unknown figure(s) {unknown}; known: {', '.join(FIGURES)}")
+    index = ResultIndex(cache)
+    written: list[pathlib.Path] = []
+    sections = []
+    for name in names:
+        sweeps, draw = FIGURES[name]
+        loaded = {s: load_results(s, index, cache=cache, run=run, jobs=jobs) for s in sweeps}
+        optional = {"beyond_rendered_check"}
+        if any(v is None for k, v in loaded.items() if k not in optional):
+            continue
+        available = {k: v for k, v in loaded.items() if v is not None}
+        paths, table = draw(available, out)
+        written += paths
+        sections.append(f"## {name}\n\nSweeps: {', '.join(sweeps)}\n\n{table}\n")
+        for path in paths:
+            print(f"{PROG}: wrote {path}")
+    if sections:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "tables.md").write_text("# Numbers behind the experiment figures (flycam-figures)\n\n"
+                                       + "\n".join(sections), encoding="utf-8")
+    return written
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog=PROG, description="Draw the paper's experiment figures from the sweeps.")
+    parser.add_argument("--cache", type=pathlib.Path, default=DEFAULT_CACHE, help=f"sweep cache ({DEFAULT_CACHE})")
+    parser.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help=f"output directory ({DEFAULT_OUT})")
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes for missing runs (default: all)")
+    parser.add_argument("--no-run", action="store_true", help="only draw figures whose runs are all cached")
+    parser.add_argument("--only", default="", help=f"comma-separated figures ({', '.join(FIGURES)})")
+    args = parser.parse_args(argv)
+    started = time.perf_counter()
+    try:
+        only = [s.strip() for s in args.only.split(",") if s.strip()]
+        make_figures(cache=args.cache, out=args.out, run=not args.no_run, jobs=args.jobs, only=only)
+    except FlycamError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; finished runs are cached", file=sys.stderr)
+        return 130
+    print(f"{PROG}: wall time {time.perf_counter() - started:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,13 @@
+# Beyond the paper (b): the drift gain schedule (multi-phase mapping M, core/extensions.py)
+# against the paper's single M, for the start speeds of Fig. 9; LT and ST, N = 6 and 10, hold.
+name: beyond_schedule_short
+scenario: lt
+set:
+  camera_mode: projection
+  heading_mode: hold
+  gain_alpha_max: 0.1
+grid:
+  trajectory: [LT, ST]
+  n_cameras: [6, 10]
+  start_speed: [0.0, 0.5, 2.0, 5.0]
+  gain_schedule: ["off", drift]

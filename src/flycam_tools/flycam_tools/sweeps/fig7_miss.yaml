@@ -1,0 +1,12 @@
+# Paper Fig. 7 (c, d): missed detections with probability p_m per frame, p_m in [0, 0.5],
+# T1 and T2, two seeds for the spread. Budget: N = 6, heading hold, projection camera.
+name: fig7_miss
+scenario: t1
+set:
+  camera_mode: projection
+  heading_mode: hold
+  n_cameras: 6
+grid:
+  trajectory: [T1, T2]
+  miss_pm: [0.0, 0.25, 0.5]
+  seed: [0, 1]
