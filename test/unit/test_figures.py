@@ -93,8 +93,27 @@ def test_make_figures_writes_every_png_and_the_tables(synthetic_cache: pathlib.P
 def test_missing_runs_are_skipped_without_running(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
     paths = figures.make_figures(cache=tmp_path / "empty", out=tmp_path / "out", run=False, only=["fig5"])
     assert paths == []
-    assert "fig5_alpha: 16 of 16 runs not in" in capsys.readouterr().err
+    assert "fig5_alpha: none of its 16 runs is in" in capsys.readouterr().err
     assert not (tmp_path / "out" / "tables.md").exists()
+
+
+def test_partial_sweeps_are_drawn_from_the_runs_there(
+    synthetic_cache: pathlib.Path, tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cache = tmp_path / "partial"
+    cache.mkdir()
+    kept = 0
+    for _, scenario in load_sweep(sweep_file("fig7_noise")).runs + load_sweep(sweep_file("fig7_miss")).runs:
+        if scenario.trajectory == "T1" and scenario.seed == 0:
+            name = f"{cache_key(scenario)}.json"
+            (cache / name).write_bytes((synthetic_cache / name).read_bytes())
+            kept += 1
+    paths = figures.make_figures(cache=cache, out=tmp_path / "out", run=False, only=["fig7"])
+    assert [p.name for p in paths] == ["fig7_noise.png"]
+    assert "drawn partially" in capsys.readouterr().err
+    tables = (tmp_path / "out" / "tables.md").read_text(encoding="utf-8")
+    assert sum(1 for line in tables.splitlines() if line.startswith("| T1")) == kept == 6
+    assert "| T2" not in tables
 
 
 def test_unknown_figure_is_an_error(tmp_path: pathlib.Path) -> None:

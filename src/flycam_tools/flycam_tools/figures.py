@@ -10,7 +10,8 @@ A cached result is found by its key (:func:`flycam_tools.sweep.cache_key`) or, f
 a stored result whose scenario equals the wanted one on every stored key, the wanted scenario's other
 keys being at their defaults (fields added to :class:`~flycam_agent.scenario.Scenario` later with
 defaults that keep the behaviour, so older results stay usable). Figures whose runs are missing are
-skipped with a note (``--no-run``). The wall time is printed at the end.
+drawn from the runs that are there, with a note (``--no-run``; a sweep with none is skipped). The wall
+time is printed at the end.
 """
 
 from __future__ import annotations
@@ -140,18 +141,20 @@ def load_results(
     sweep = load_sweep(sweep_file(name))
     found = [index.find(scenario) for _, scenario in sweep.runs]
     missing = tuple(run_ for run_, path in zip(sweep.runs, found, strict=True) if path is None)
-    if missing:
-        if not run:
-            print(f"{PROG}: {name}: {len(missing)} of {len(sweep.runs)} runs not in {cache}; skipped", file=sys.stderr)
-            return None
+    if missing and run:
         run_sweep(Sweep(name=sweep.name, axes=sweep.axes, runs=missing), cache=cache, jobs=jobs)
         index.forget()
         found = [index.find(scenario) for _, scenario in sweep.runs]
-    rows = []
-    for (grid, _), path in zip(sweep.runs, found, strict=True):
-        if path is None:
-            raise FlycamError(f"{name}: run {grid} is still missing from {cache} after running it")
-        rows.append((grid, json.loads(path.read_text(encoding="utf-8"))))
+        if any(path is None for path in found):
+            raise FlycamError(f"{name}: runs are still missing from {cache} after running them")
+    elif missing:
+        if len(missing) == len(sweep.runs):
+            print(f"{PROG}: {name}: none of its {len(sweep.runs)} runs is in {cache}; skipped", file=sys.stderr)
+            return None
+        print(f"{PROG}: {name}: {len(missing)} of {len(sweep.runs)} runs not in {cache}; drawn partially "
+              f"(missing: {[grid for grid, _ in missing]})", file=sys.stderr)
+    rows = [(grid, json.loads(path.read_text(encoding="utf-8")))
+            for (grid, _), path in zip(sweep.runs, found, strict=True) if path is not None]
     return Results(sweep=sweep, rows=tuple(rows))
 
 
@@ -316,7 +319,7 @@ def fig7(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathli
         res = results[name]
         for c, traj in enumerate(trajectories):
             ax = axes[r, c]
-            xs = res.values(axis)
+            xs = [x for x in res.values(axis) if res.select(trajectory=traj, **{axis: x})]
             for key, marker, label in (("view_ratio_mean", "o", "mean"), ("view_ratio_min", "x", "min")):
                 per_x = [[result[key] for _, result in res.select(trajectory=traj, **{axis: x})] for x in xs]
                 centre = [float(np.mean(v)) for v in per_x]
