@@ -2,11 +2,12 @@
 
 launch_scripts/env.sh sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST. This test captures the
 default network interface (from ``ip route``) with tcpdump during an N = 12 run and counts the
-RTPS/DDS packets: UDP to or from the ports 7400-7700 (the RTPS well-known ports of domain 0/1),
-UDP to or from this run's domain port block (7400 + 250 d ... + 249), or any packet whose bytes
-hold the RTPS magic "RTPS". The count must be 0. A positive control (one UDP datagram with a
-marker sent to the default gateway after the run, before the capture stops) proves the capture
-was live and parsed.
+RTPS/DDS packets: UDP to or from the ports 7400-7700 (the RTPS well-known ports of domains 0
+and 1), or any packet whose bytes hold the RTPS magic "RTPS" (every RTPS message starts with it,
+whatever the domain: this catches the run's own domain, whose port block 7400 + 250 d may lie in
+the ephemeral range where a port rule would also count unrelated traffic). The count must be 0.
+A positive control (one UDP datagram with a marker sent to the default gateway after the run,
+before the capture stops) proves the capture was live and parsed.
 
 Skips cleanly without tcpdump, without root, or without a default route.
 """
@@ -33,8 +34,6 @@ N = 12
 STEPS = 100
 RTPS_MAGIC = b"RTPS"
 RTPS_WELL_KNOWN_PORTS = range(7400, 7701)
-RTPS_PORT_BASE = 7400
-RTPS_DOMAIN_GAIN = 250
 CONTROL_PORT = 9  # discard
 CONTROL_MARKER = b"flycam-capture-control"
 START_TIMEOUT_S = 20.0
@@ -118,14 +117,11 @@ def read_pcap(path: pathlib.Path) -> list[Packet]:
     return packets
 
 
-def is_dds(packet: Packet, domain_id: int) -> bool:
-    """RTPS magic anywhere in the frame, or UDP on the RTPS well-known ports or this domain's port block."""
+def is_dds(packet: Packet) -> bool:
+    """RTPS magic anywhere in the frame, or UDP from or to the RTPS well-known ports 7400-7700."""
     if RTPS_MAGIC in packet.data:
         return True
-    if packet.ports is None:
-        return False
-    base = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain_id
-    return any(p in RTPS_WELL_KNOWN_PORTS or base <= p < base + RTPS_DOMAIN_GAIN for p in packet.ports)
+    return packet.ports is not None and any(p in RTPS_WELL_KNOWN_PORTS for p in packet.ports)
 
 
 def test_pcap_reader_and_dds_rule_on_synthetic_frames(tmp_path: pathlib.Path) -> None:
@@ -136,14 +132,14 @@ def test_pcap_reader_and_dds_rule_on_synthetic_frames(tmp_path: pathlib.Path) ->
                                                                                    8 + len(payload), 0) + payload
 
     frames = [udp_frame(40000, 7400, b"x"), udp_frame(50000, 53, b"dns"), udp_frame(1, 2, b"..RTPS.."),
-              udp_frame(33000, 32410, b"y"), b"\x00" * 12 + struct.pack(">H", 0x0806) + b"\x00" * 28]
+              udp_frame(7700, 33000, b"y"), udp_frame(33000, 7701, b"z"),
+              b"\x00" * 12 + struct.pack(">H", 0x0806) + b"\x00" * 28]
     body = b"".join(struct.pack("<IIII", 0, 0, len(f), len(f)) + f for f in frames)
     path = tmp_path / "synthetic.pcap"
     path.write_bytes(struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 65535, LINKTYPE_ETHERNET) + body)
     packets = read_pcap(path)
-    assert [p.ports for p in packets] == [(40000, 7400), (50000, 53), (1, 2), (33000, 32410), None]
-    assert [is_dds(p, domain_id=100) for p in packets] == [True, False, True, True, False]
-    assert [is_dds(p, domain_id=0) for p in packets] == [True, False, True, False, False]
+    assert [p.ports for p in packets] == [(40000, 7400), (50000, 53), (1, 2), (7700, 33000), (33000, 7701), None]
+    assert [is_dds(p) for p in packets] == [True, False, True, True, False, False]
 
 
 def _wait_listening(process: subprocess.Popen[bytes], log: pathlib.Path) -> None:
@@ -187,7 +183,7 @@ def test_a_run_sends_no_dds_packets_on_the_network(tmp_path: pathlib.Path, ros_e
             tcpdump.wait()
     packets = read_pcap(pcap)
     domain_id = int(ros_env["ROS_DOMAIN_ID"])
-    dds = [p for p in packets if is_dds(p, domain_id)]
+    dds = [p for p in packets if is_dds(p)]
     controls = sum(CONTROL_MARKER in p.data for p in packets)
     print(f"{interface}: {len(packets)} packets captured during an N={N} run of {STEPS} steps "
           f"(domain {domain_id}); DDS/RTPS packets: {len(dds)}; control datagrams seen: {controls}")
