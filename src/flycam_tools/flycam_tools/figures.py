@@ -429,7 +429,10 @@ def beyond_heading(results: Mapping[str, Results], out: pathlib.Path) -> tuple[l
 def beyond_schedule(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
     """Beyond (b): the drift gain schedule against the paper's single mapping, per start speed."""
     both = [results["beyond_schedule_short"], results["beyond_schedule_long"]]
-    merged = [row for res in both for row in res.rows]
+    speeds = {g["start_speed"] for res in both for g, _ in res.rows}
+    paper = [(dict(g, gain_schedule="off"), r) for name in ("fig9_speed_short", "fig9_speed_long") if name in results
+             for g, r in results[name].rows if g["start_speed"] in speeds]
+    merged = paper + [row for res in both for row in res.rows]
     trajectories = list(dict.fromkeys(g["trajectory"] for g, _ in merged))
     fig, axes = _figure(1, len(trajectories))
     table = []
@@ -496,7 +499,8 @@ FIGURES: dict[str, tuple[tuple[str, ...], FigureMaker]] = {
     "fig7": (("fig7_noise", "fig7_miss"), fig7),
     "fig9": (("fig9_speed_short", "fig9_speed_long"), fig9),
     "beyond_heading": (("beyond_heading", "beyond_rendered_check"), beyond_heading),
-    "beyond_schedule": (("beyond_schedule_short", "beyond_schedule_long"), beyond_schedule),
+    "beyond_schedule": (("beyond_schedule_short", "beyond_schedule_long", "fig9_speed_short", "fig9_speed_long"),
+                        beyond_schedule),
     "beyond_lost": (("beyond_lost",), beyond_lost),
 }
 """Figure name -> (the shipped sweeps it reads, the function drawing it)."""

@@ -1,5 +1,5 @@
 # Beyond the paper (b): the drift gain schedule (multi-phase mapping M, core/extensions.py)
-# against the paper's single M, for the start speeds of Fig. 9; LT and ST, N = 6 and 10, hold.
+# for the start speeds of Fig. 9 (the paper's single M is fig9_speed_*, same scenarios otherwise); LT and ST, N = 6 and 10, hold.
 name: beyond_schedule_short
 scenario: lt
 set:
@@ -10,4 +10,4 @@ grid:
   trajectory: [LT, ST]
   n_cameras: [6, 10]
   start_speed: [0.0, 0.5, 2.0, 5.0]
-  gain_schedule: ["off", drift]
+  gain_schedule: [drift]
