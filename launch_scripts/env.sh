@@ -24,28 +24,26 @@ export FASTRTPS_DEFAULT_PROFILES_FILE="$_flycam_root/launch_scripts/fastdds_prof
 export PYTHONUNBUFFERED=1
 
 if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+  # The holder is the shell that sourced this file ($BASHPID: in a subshell $$ would name the
+  # long-lived parent and the id would never be released).
+  _flycam_me="${BASHPID:-$$}"
   mkdir -p /tmp/flycam-domains
   for _flycam_id in $(seq 0 101); do
     _flycam_lock="/tmp/flycam-domains/$_flycam_id.pid"
     _flycam_holder="$(cat "$_flycam_lock" 2>/dev/null || true)"
-    if [ -n "$_flycam_holder" ] && kill -0 "$_flycam_holder" 2>/dev/null; then
-      continue
+    if [ -n "$_flycam_holder" ]; then
+      kill -0 "$_flycam_holder" 2>/dev/null && continue
+      rm -f "$_flycam_lock"  # its holder is gone
     fi
-    # claim atomically: noclobber create, or replace a stale file (holder gone)
-    rm -f "$_flycam_lock.$$"
-    echo "$$" >"$_flycam_lock.$$"
-    if mv -n "$_flycam_lock.$$" "$_flycam_lock" 2>/dev/null && [ "$(cat "$_flycam_lock")" = "$$" ]; then
+    # noclobber makes the claim atomic: of two shells racing for an id, one creates the file
+    if (set -C; echo "$_flycam_me" >"$_flycam_lock") 2>/dev/null; then
       export ROS_DOMAIN_ID="$_flycam_id"
       break
     fi
-    if [ -n "$_flycam_holder" ] && [ "$(cat "$_flycam_lock" 2>/dev/null)" = "$_flycam_holder" ]; then
-      mv -f "$_flycam_lock.$$" "$_flycam_lock" && export ROS_DOMAIN_ID="$_flycam_id" && break
-    fi
-    rm -f "$_flycam_lock.$$"
   done
   if [ -z "${ROS_DOMAIN_ID:-}" ]; then
     echo "flycam env: no free ROS_DOMAIN_ID in 0..101 (see /tmp/flycam-domains)" >&2
     return 1 2>/dev/null || exit 1
   fi
 fi
-unset _flycam_root _flycam_install _flycam_site _flycam_id _flycam_lock _flycam_holder
+unset _flycam_root _flycam_install _flycam_site _flycam_id _flycam_lock _flycam_holder _flycam_me
