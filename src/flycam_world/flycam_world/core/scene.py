@@ -35,6 +35,18 @@ take-off heading.
 
 Determinism: the same config gives bit-identical states and images (pybullet DIRECT, the
 TinyRenderer, seeded noise drawn in a fixed order; see :mod:`.sensors`).
+
+Rendering: an image depends on the camera pose, the ground, the target pose and the drone poses.
+The drones have no visual shape, but pybullet's TinyRenderer draws a body without one from its
+collision shape, so every drone appears as a white box (0.7 x 0.7 x 0.12 m) in the cameras
+that look at it (measured). :class:`VisualScene` describes what is drawn and
+:func:`build_render_replica` rebuilds it in another pybullet client (ground and target with
+:func:`build_visual_scene`, drones with :class:`~.quadrotor.Quadrotor`: the world's own
+functions, in the world's creation order), so render worker processes
+(:mod:`flycam_world.render_pool`, ``World(..., render_workers=W)``) give the same images bit for
+bit once they hold the same :class:`ScenePose`. With workers, :meth:`World.apply` hands the poses
+of the new step to the pool at once, and :meth:`World.images_as_ready` yields each image as soon
+as it is rendered.
 """
 
 from __future__ import annotations
@@ -44,10 +56,11 @@ import math
 import struct
 import tempfile
 import zlib
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,10 +78,20 @@ from .cameras import (
     project_target,
     render_rgb,
 )
-from .quadrotor import Quadrotor, TrackingSetpoint, configure_physics, physics_period, run_control_step
+from .quadrotor import (
+    DEFAULT_BODY_HALF_EXTENTS_M,
+    Quadrotor,
+    TrackingSetpoint,
+    configure_physics,
+    physics_period,
+    run_control_step,
+)
 from .se3 import QuadrotorParams
 from .sensors import Odometry, SensorNoise, odometry_from_state, proximity_readings
 from .trajectories import CONTROL_PERIOD_S, Trajectory, load_trajectory
+
+if TYPE_CHECKING:  # render_pool builds on this module; World imports it only when it is used
+    from flycam_world.render_pool import RenderPool
 
 TAKEOFF_YAWS = ("velocity", "target")
 
@@ -79,11 +102,17 @@ __all__ = [
     "AgentObservation",
     "DroneGoal",
     "GroundTruth",
+    "ScenePose",
+    "VisualScene",
     "World",
     "WorldConfig",
     "WorldObservation",
+    "build_render_replica",
+    "build_visual_scene",
     "formation_positions",
     "ground_texture",
+    "move_target",
+    "place_bodies",
     "takeoff_yaw",
 ]
 
@@ -358,6 +387,177 @@ def _write_png(path: Path, rgb: NDArray[np.uint8]) -> None:
     )
 
 
+def _finite_tuple(owner: str, name: str, value: Sequence[float], length: int) -> tuple[float, ...]:
+    values = tuple(float(c) for c in value)
+    if len(values) != length or not all(math.isfinite(c) for c in values):
+        raise ValueError(f"{owner}.{name} must be {length} finite numbers [m], got {value!r}")
+    return values
+
+
+@dataclass(frozen=True)
+class VisualScene:
+    """What the cameras of a world can see: ground square, target cube and the drones' boxes.
+
+    Picklable: render workers rebuild the scene from it (:func:`build_render_replica`).
+
+    Attributes:
+        ground_centre: (x, y) [m, world frame] of the centre of the ground square (z = 0).
+        ground_half_size: half of the ground square's side [m].
+        target_size: side [m] of the target cube.
+        target_start: target centre [m, world frame] where the target is created (step 0).
+        drone_count: number of drones N (bodies created after the target, in id order).
+        drone_half_extents: half sizes [m] of each drone's collision box, body frame (x, y, z);
+            the TinyRenderer draws it since the drones have no visual shape.
+    """
+
+    ground_centre: tuple[float, float]
+    ground_half_size: float
+    target_size: float
+    target_start: tuple[float, float, float]
+    drone_count: int = 0
+    drone_half_extents: tuple[float, float, float] = DEFAULT_BODY_HALF_EXTENTS_M
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ground_centre", _finite_tuple("VisualScene", "ground_centre", self.ground_centre, 2))
+        object.__setattr__(self, "target_start", _finite_tuple("VisualScene", "target_start", self.target_start, 3))
+        extents = _finite_tuple("VisualScene", "drone_half_extents", self.drone_half_extents, 3)
+        if min(extents) <= 0.0:
+            raise ValueError(f"VisualScene.drone_half_extents must be positive [m], got {self.drone_half_extents!r}")
+        object.__setattr__(self, "drone_half_extents", extents)
+        for name in ("ground_half_size", "target_size"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f"VisualScene.{name} must be a positive finite number [m], got {value!r}")
+        count = self.drone_count
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise ValueError(f"VisualScene.drone_count must be an integer >= 0, got {count!r}")
+
+    @classmethod
+    def of_trajectory(cls, trajectory: Trajectory, target_size: float, drone_count: int = 0) -> VisualScene:
+        """The scene of a run: the ground covers the trajectory's bounding box with a margin.
+
+        Half size ``max(GROUND_MIN_HALF_SIZE_M, extent / 2 + GROUND_MARGIN_M)`` around the
+        centre of the trajectory's xy bounding box; the target starts at the trajectory's
+        first position; drones with the default body box.
+        """
+        xy = trajectory.position[:, :2]
+        centre = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
+        half = max(GROUND_MIN_HALF_SIZE_M, float(np.max(xy.max(axis=0) - xy.min(axis=0))) / 2.0 + GROUND_MARGIN_M)
+        start = trajectory.position[0]
+        return cls(
+            ground_centre=(float(centre[0]), float(centre[1])),
+            ground_half_size=half,
+            target_size=target_size,
+            target_start=(float(start[0]), float(start[1]), float(start[2])),
+            drone_count=drone_count,
+        )
+
+
+@dataclass(frozen=True)
+class ScenePose:
+    """Where the moving visible bodies are at one step, exactly as pybullet holds them.
+
+    Attributes:
+        target_position: target centre [m, world frame], (3,).
+        drone_positions: drone centres of mass [m, world frame], (N, 3), drone id order.
+        drone_orientations: quaternions (x, y, z, w), body to world, (N, 4), as pybullet
+            returns them (not made canonical: the renderer gets the same numbers).
+    """
+
+    target_position: FloatArray
+    drone_positions: FloatArray
+    drone_orientations: FloatArray
+
+    def __post_init__(self) -> None:
+        target = np.array(self.target_position, dtype=float)
+        positions = np.array(self.drone_positions, dtype=float).reshape(-1, 3)
+        orientations = np.array(self.drone_orientations, dtype=float).reshape(-1, 4)
+        if target.shape != (3,) or positions.shape[0] != orientations.shape[0]:
+            raise ValueError(
+                f"ScenePose needs a 3-vector target and as many drone positions as orientations, got shapes "
+                f"{target.shape}, {positions.shape}, {orientations.shape}"
+            )
+        if not (np.all(np.isfinite(target)) and np.all(np.isfinite(positions)) and np.all(np.isfinite(orientations))):
+            raise ValueError("ScenePose values must be finite")
+        object.__setattr__(self, "target_position", target)
+        object.__setattr__(self, "drone_positions", positions)
+        object.__setattr__(self, "drone_orientations", orientations)
+
+
+def build_visual_scene(client_id: int, scene: VisualScene, texture_dir: Path) -> int:
+    """Create the ground and the target of ``scene`` in a pybullet client; return the target's body id.
+
+    The ground texture PNG is written into ``texture_dir`` (which must outlive the client's use
+    of it). Called by :class:`World` and by every render worker, so all hold the same scene:
+    the same bodies, created in the same order, with the same numbers.
+    """
+    half = scene.ground_half_size
+    cx, cy = scene.ground_centre
+    corners = [(-half, -half), (half, -half), (half, half), (-half, half)]
+    vertices = [[cx + dx, cy + dy, 0.0] for dx, dy in corners]
+    tiles = 2.0 * half / GROUND_TILE_M
+    uvs = [[0.0, 0.0], [tiles, 0.0], [tiles, tiles], [0.0, tiles]]
+    visual = p.createVisualShape(
+        p.GEOM_MESH,
+        vertices=vertices,
+        indices=[0, 1, 2, 0, 2, 3],
+        uvs=uvs,
+        normals=[[0.0, 0.0, 1.0]] * 4,
+        physicsClientId=client_id,
+    )
+    ground = p.createMultiBody(0.0, -1, visual, physicsClientId=client_id)
+    texture_path = Path(texture_dir) / "ground.png"
+    _write_png(texture_path, ground_texture())
+    texture = p.loadTexture(str(texture_path), physicsClientId=client_id)
+    p.changeVisualShape(ground, -1, textureUniqueId=texture, rgbaColor=[1.0, 1.0, 1.0, 1.0], physicsClientId=client_id)
+    box = scene.target_size / 2.0
+    target_visual = p.createVisualShape(
+        p.GEOM_BOX,
+        halfExtents=[box, box, box],
+        rgbaColor=list(TARGET_RGBA),
+        specularColor=[0.0, 0.0, 0.0],
+        physicsClientId=client_id,
+    )
+    return int(
+        p.createMultiBody(0.0, -1, target_visual, basePosition=list(scene.target_start), physicsClientId=client_id)
+    )
+
+
+def move_target(client_id: int, target_id: int, position: FloatArray) -> None:
+    """Put the target's centre at ``position`` [m, world frame], axes along the world's."""
+    p.resetBasePositionAndOrientation(
+        target_id, [float(c) for c in position], [0.0, 0.0, 0.0, 1.0], physicsClientId=client_id
+    )
+
+
+def build_render_replica(client_id: int, scene: VisualScene, texture_dir: Path) -> tuple[int, tuple[int, ...]]:
+    """A render-only copy of a world in a pybullet client: ``(target id, drone body ids)``.
+
+    Ground and target by :func:`build_visual_scene`, then ``scene.drone_count`` drones by
+    :class:`~.quadrotor.Quadrotor` (the same collision box, which is what the TinyRenderer
+    draws), in the world's creation order. Nothing is simulated: :func:`place_bodies` puts the
+    bodies where a world's :class:`ScenePose` says.
+    """
+    target_id = build_visual_scene(client_id, scene, texture_dir)
+    params = QuadrotorParams()
+    drones = tuple(
+        Quadrotor(client_id, params, position=np.zeros(3), half_extents=scene.drone_half_extents).body_id
+        for _ in range(scene.drone_count)
+    )
+    return target_id, drones
+
+
+def place_bodies(client_id: int, target_id: int, drone_ids: Sequence[int], pose: ScenePose) -> None:
+    """Move the target and the drones of a replica (:func:`build_render_replica`) to ``pose``."""
+    if len(drone_ids) != pose.drone_positions.shape[0]:
+        raise ValueError(
+            f"place_bodies: {len(drone_ids)} drone bodies but a pose of {pose.drone_positions.shape[0]} drones"
+        )
+    move_target(client_id, target_id, pose.target_position)
+    for body, position, orientation in zip(drone_ids, pose.drone_positions, pose.drone_orientations, strict=True):
+        p.resetBasePositionAndOrientation(body, position.tolist(), orientation.tolist(), physicsClientId=client_id)
+
+
 class World:
     """The pybullet world of one flycam run.
 
@@ -365,8 +565,11 @@ class World:
         config: the scenario.
         quadrotor: physical parameters and gains of every drone (default: SPEC 5).
         neighbour_map: ``{agent_id: neighbour ids}`` overriding the ring neighbours.
+        render_workers: "rendered" mode: number of render worker processes
+            (:class:`~flycam_world.render_pool.RenderPool`); 0 renders in this process. The
+            images are the same bit for bit either way.
 
-    Use as a context manager, or call :meth:`close`.
+    Use as a context manager, or call :meth:`close` (which also stops the render workers).
     """
 
     def __init__(
@@ -375,7 +578,11 @@ class World:
         *,
         quadrotor: QuadrotorParams | None = None,
         neighbour_map: Mapping[int, Sequence[int]] | None = None,
+        render_workers: int = 0,
     ) -> None:
+        if isinstance(render_workers, bool) or not isinstance(render_workers, int) or render_workers < 0:
+            raise ValueError(f"World: render_workers must be an integer >= 0, got {render_workers!r}")
+        self._pool: RenderPool | None = None
         self.config = config
         self.params = quadrotor if quadrotor is not None else QuadrotorParams()
         self.camera = CameraModel(image_size=config.image_size, angle_of_view=config.angle_of_view)
@@ -396,13 +603,13 @@ class World:
         self.neighbour_map = self._neighbours(neighbour_map)
         self._sub_dt = physics_period(config.control_period, config.physics_substeps)
         self._wind = np.asarray(config.wind, dtype=float)
+        self.visual_scene = VisualScene.of_trajectory(self.trajectory, config.target_size, config.n_cameras)
         self._tmp = tempfile.TemporaryDirectory(prefix="flycam_world_")
         self._client = p.connect(p.DIRECT)
         self._closed = False
         try:
             configure_physics(self._client, self._sub_dt, self.params.gravity)
-            self._build_ground()
-            self._target_id = self._build_target()
+            self._target_id = build_visual_scene(self._client, self.visual_scene, Path(self._tmp.name))
             starts = formation_positions(n, config.formation_radius, config.altitude)
             start_velocity = np.array([config.start_speed, 0.0, 0.0])
             target0 = self.trajectory.position[0]
@@ -434,11 +641,20 @@ class World:
                 drift_std=config.odometry_drift,
                 control_period=config.control_period,
             )
+            if render_workers > 0 and config.camera_mode == "rendered":
+                from flycam_world.render_pool import RenderPool  # builds on this module
+
+                self._pool = RenderPool(self.visual_scene, self.camera, render_workers)
         except Exception:
             self.close()
             raise
         self._step = 0
-        self._observation: WorldObservation | None = None
+        self._observation: WorldObservation | None = None  # of the current step, images not included
+        self._full_observation: WorldObservation | None = None  # the same with the images
+        self._poses: dict[int, tuple[FloatArray, FloatArray]] | None = None  # camera poses of the current step
+        self._images: dict[int, NDArray[np.uint8]] = {}  # images of the current step rendered so far
+        self._submitted = False  # the pool renders the current step
+        self._submit_render(eager=True)
 
     # ----------------------------------------------------------------- construction helpers
     def _neighbours(self, explicit: Mapping[int, Sequence[int]] | None) -> dict[int, tuple[int, ...]]:
@@ -459,45 +675,6 @@ class World:
         if extra:
             raise ValueError(f"neighbour_map has unknown agent ids {extra}")
         return out
-
-    def _build_ground(self) -> None:
-        xy = self.trajectory.position[:, :2]
-        centre = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
-        half = max(GROUND_MIN_HALF_SIZE_M, float(np.max(xy.max(axis=0) - xy.min(axis=0))) / 2.0 + GROUND_MARGIN_M)
-        corners = [(-half, -half), (half, -half), (half, half), (-half, half)]
-        vertices = [[centre[0] + cx, centre[1] + cy, 0.0] for cx, cy in corners]
-        tiles = 2.0 * half / GROUND_TILE_M
-        uvs = [[0.0, 0.0], [tiles, 0.0], [tiles, tiles], [0.0, tiles]]
-        visual = p.createVisualShape(
-            p.GEOM_MESH,
-            vertices=vertices,
-            indices=[0, 1, 2, 0, 2, 3],
-            uvs=uvs,
-            normals=[[0.0, 0.0, 1.0]] * 4,
-            physicsClientId=self._client,
-        )
-        ground = p.createMultiBody(0.0, -1, visual, physicsClientId=self._client)
-        texture_path = Path(self._tmp.name) / "ground.png"
-        _write_png(texture_path, ground_texture())
-        texture = p.loadTexture(str(texture_path), physicsClientId=self._client)
-        p.changeVisualShape(
-            ground, -1, textureUniqueId=texture, rgbaColor=[1.0, 1.0, 1.0, 1.0], physicsClientId=self._client
-        )
-
-    def _build_target(self) -> int:
-        half = self.config.target_size / 2.0
-        visual = p.createVisualShape(
-            p.GEOM_BOX,
-            halfExtents=[half, half, half],
-            rgbaColor=list(TARGET_RGBA),
-            specularColor=[0.0, 0.0, 0.0],
-            physicsClientId=self._client,
-        )
-        return int(
-            p.createMultiBody(
-                0.0, -1, visual, basePosition=self.trajectory.position[0].tolist(), physicsClientId=self._client
-            )
-        )
 
     # ----------------------------------------------------------------------------- state
     @property
@@ -528,13 +705,113 @@ class World:
         if self._closed:
             raise RuntimeError("World is closed")
 
-    def ground_truth(self) -> GroundTruth:
-        """Ground truth of the current step."""
-        return self.sense().ground_truth
+    @property
+    def render_workers(self) -> int:
+        """Number of render worker processes (0: images are rendered in this process)."""
+        return 0 if self._pool is None else self._pool.workers
 
-    def sense(self) -> WorldObservation:
-        """Sensor readings of every drone and the ground truth at the current step (cached per step)."""
+    @property
+    def render_worker_pids(self) -> tuple[int, ...]:
+        """Process ids of the render workers (empty without a pool)."""
+        return () if self._pool is None else self._pool.pids
+
+    def render_pool_ready(self) -> bool:
+        """True when every render worker has built its scene (always true without a pool)."""
         self._require_open()
+        return self._pool is None or self._pool.ready()
+
+    def ground_truth(self) -> GroundTruth:
+        """Ground truth of the current step (renders nothing)."""
+        return self.sense(images=False).ground_truth
+
+    def _camera_poses(self) -> dict[int, tuple[FloatArray, FloatArray]]:
+        """``{i: (camera centre [m, world], optical-to-world rotation)}`` of the current step (cached)."""
+        if self._poses is None:
+            self._poses = {}
+            for i in self.agent_ids:
+                state = self._drones[i].state()
+                self._poses[i] = camera_pose(state.position, state.rotation, self.camera_mountings[i])
+        return self._poses
+
+    def scene_pose(self) -> ScenePose:
+        """Target and drone poses of the current step as pybullet holds them (what a renderer needs)."""
+        self._require_open()
+        bodies = [self._drones[i].body_id for i in self.agent_ids]
+        poses = [p.getBasePositionAndOrientation(body, physicsClientId=self._client) for body in bodies]
+        target, _ = p.getBasePositionAndOrientation(self._target_id, physicsClientId=self._client)
+        return ScenePose(
+            target_position=np.array(target, dtype=float),
+            drone_positions=np.array([position for position, _ in poses], dtype=float).reshape(-1, 3),
+            drone_orientations=np.array([orientation for _, orientation in poses], dtype=float).reshape(-1, 4),
+        )
+
+    def _submit_render(self, *, eager: bool = False) -> None:
+        """With a pool: hand the current step's target position and camera poses to the workers.
+
+        ``eager`` (at construction and after :meth:`apply`): not once the run is over, since
+        nobody senses the last step of a finished run.
+        """
+        if self._pool is None or self._submitted or (eager and self.done):
+            return
+        poses = self._camera_poses()
+        self._pool.submit(self.scene_pose(), [poses[i] for i in self.agent_ids])
+        self._submitted = True
+
+    def images_as_ready(self) -> Iterator[tuple[int, NDArray[np.uint8]]]:
+        """The current step's camera images as ``(agent_id, RGB uint8 (H, W, 3))``, each as soon as it is ready.
+
+        Images already rendered come first; then, with a pool, the others in the order the
+        workers finish them, or, without one, in id order as they are rendered here. Every
+        image of a step is rendered once (later calls and :meth:`sense` reuse them). Nothing in
+        "projection" mode. Raises ``RuntimeError`` if the world steps while the iterator runs.
+        """
+        self._require_open()
+        if self.config.camera_mode != "rendered":
+            return
+        k = self._step
+        yield from list(self._images.items())
+        if len(self._images) == len(self.agent_ids):
+            return
+        if self._pool is None:
+            poses = self._camera_poses()
+            for i in self.agent_ids:
+                if i not in self._images:
+                    eye, r_wc = poses[i]
+                    self._images[i] = render_rgb(self._client, eye, r_wc, self.camera)
+                    yield i, self._images[i]
+                    self._check_same_step(k)
+            return
+        self._submit_render()
+        for index, image in self._pool.results():
+            agent_id = self.agent_ids[index]
+            self._images[agent_id] = image
+            yield agent_id, image
+            self._check_same_step(k)
+
+    def _check_same_step(self, step: int) -> None:
+        if self._step != step:
+            raise RuntimeError(f"World.images_as_ready: the world moved from step {step} to {self._step}")
+
+    def sense(self, *, images: bool = True) -> WorldObservation:
+        """Sensor readings of every drone and the ground truth at the current step (cached per step).
+
+        With ``images=False`` the observation holds no images (``image`` is None) and nothing
+        waits for rendering; :meth:`images_as_ready` gives them. In "projection" mode both are
+        the same.
+        """
+        self._require_open()
+        base = self._observe()
+        if not images or self.config.camera_mode != "rendered":
+            return base
+        if self._full_observation is None:
+            for _ in self.images_as_ready():
+                pass
+            agents = {i: replace(seen, image=self._images[i]) for i, seen in base.agents.items()}
+            self._full_observation = replace(base, agents=agents)
+        return self._full_observation
+
+    def _observe(self) -> WorldObservation:
+        """The current step's observation without images (cached)."""
         if self._observation is not None and self._observation.step == self._step:
             return self._observation
         k = self._step
@@ -542,23 +819,21 @@ class World:
         states = {i: d.state() for i, d in self._drones.items()}
         positions = {i: s.position for i, s in states.items()}
         target = self.trajectory.position[k].copy()
+        poses = self._camera_poses()
         agents: dict[int, AgentObservation] = {}
         cam_rotations = []
         for i in self.agent_ids:
             state = states[i]
-            eye, r_wc = camera_pose(state.position, state.rotation, self.camera_mountings[i])
+            eye, r_wc = poses[i]
             cam_rotations.append(r_wc)
-            image = None
             projection = None
-            if self.config.camera_mode == "rendered":
-                image = render_rgb(self._client, eye, r_wc, self.camera)
-            else:
+            if self.config.camera_mode != "rendered":
                 projection = project_target(target, eye, r_wc, self.camera)
             agents[i] = AgentObservation(
                 agent_id=i,
                 step=k,
                 time=t,
-                image=image,
+                image=None,
                 projection=projection,
                 camera_mounting=self.camera_mountings[i].copy(),
                 odometry=odometry_from_state(state, self.takeoff_points[i], self._noise.drift(i)),
@@ -617,14 +892,14 @@ class World:
             wind_force=self._wind,
         )
         self._step += 1
-        p.resetBasePositionAndOrientation(
-            self._target_id,
-            self.trajectory.position[self._step].tolist(),
-            [0.0, 0.0, 0.0, 1.0],
-            physicsClientId=self._client,
-        )
+        move_target(self._client, self._target_id, self.trajectory.position[self._step])
         self._noise.advance()
         self._observation = None
+        self._full_observation = None
+        self._poses = None
+        self._images = {}
+        self._submitted = False
+        self._submit_render(eager=True)
 
     # ---------------------------------------------------------------------------- lifetime
     def close(self) -> None:
@@ -633,9 +908,13 @@ class World:
             return
         self._closed = True
         try:
-            p.disconnect(physicsClientId=self._client)
+            if self._pool is not None:
+                self._pool.close()
         finally:
-            self._tmp.cleanup()
+            try:
+                p.disconnect(physicsClientId=self._client)
+            finally:
+                self._tmp.cleanup()
 
     def __enter__(self) -> World:
         return self
