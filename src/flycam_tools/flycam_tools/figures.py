@@ -310,8 +310,9 @@ def fig6(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathli
 
 def fig7(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
     """Paper Fig. 7: mean and minimum view ratio against p_n (a, b) and p_m (c, d); spread over seeds."""
-    panels = (("fig7_noise", "noise_pn", "p_n (sigma_n = p_n W) [-]"), ("fig7_miss", "miss_pm", "p_m [-]"))
-    trajectories = results["fig7_noise"].values("trajectory")
+    panels = tuple(panel for panel in (("fig7_noise", "noise_pn", "p_n (sigma_n = p_n W) [-]"),
+                                       ("fig7_miss", "miss_pm", "p_m [-]")) if panel[0] in results)
+    trajectories = list(dict.fromkeys(t for name, _, _ in panels for t in results[name].values("trajectory")))
     fig, axes = _figure(len(panels), len(trajectories))
     table = []
     letters = iter("abcd")
@@ -380,7 +381,7 @@ def _speed_table(results: Iterable[Results], **fixed: Any) -> str:
 
 def fig9(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
     """Paper Fig. 9: mean formation speed over time for start speeds 0 .. 5 m/s, N = 6 and 10."""
-    both = [results["fig9_speed_short"], results["fig9_speed_long"]]
+    both = [results[name] for name in ("fig9_speed_short", "fig9_speed_long") if name in results]
     paths = _speed_panels(both, "Fig. 9: formation speed for start speeds 0-5 m/s (heading hold; T1, T2: first "
                           "1000 steps)", out / "fig9_speed.png")
     return paths, _speed_table(both)
@@ -389,7 +390,7 @@ def fig9(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathli
 def beyond_heading(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
     """Beyond (a) and the projection check: mean ratio per heading mode on LT/ST; rendered runs overlaid."""
     proj = results["beyond_heading"]
-    rendered = results.get("beyond_rendered_check")
+    rendered = results.get("claim_lt_st") or results.get("beyond_rendered_check")
     trajectories = proj.values("trajectory")
     fig, axes = _figure(1, len(trajectories))
     table = []
@@ -428,7 +429,7 @@ def beyond_heading(results: Mapping[str, Results], out: pathlib.Path) -> tuple[l
 
 def beyond_schedule(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
     """Beyond (b): the drift gain schedule against the paper's single mapping, per start speed."""
-    both = [results["beyond_schedule_short"], results["beyond_schedule_long"]]
+    both = [results[name] for name in ("beyond_schedule_short", "beyond_schedule_long") if name in results]
     speeds = {g["start_speed"] for res in both for g, _ in res.rows}
     paper = [(dict(g, gain_schedule="off"), r) for name in ("fig9_speed_short", "fig9_speed_long") if name in results
              for g, r in results[name].rows if g["start_speed"] in speeds]
@@ -498,12 +499,18 @@ FIGURES: dict[str, tuple[tuple[str, ...], FigureMaker]] = {
     "fig6": (("fig6_tau",), fig6),
     "fig7": (("fig7_noise", "fig7_miss"), fig7),
     "fig9": (("fig9_speed_short", "fig9_speed_long"), fig9),
-    "beyond_heading": (("beyond_heading", "beyond_rendered_check"), beyond_heading),
+    "beyond_heading": (("beyond_heading", "beyond_rendered_check", "claim_lt_st"), beyond_heading),
     "beyond_schedule": (("beyond_schedule_short", "beyond_schedule_long", "fig9_speed_short", "fig9_speed_long"),
                         beyond_schedule),
     "beyond_lost": (("beyond_lost",), beyond_lost),
 }
-"""Figure name -> (the shipped sweeps it reads, the function drawing it)."""
+"""Figure name -> (the shipped sweeps it reads, the function drawing it). A figure is drawn when its first
+sweep has results; the other sweeps add to it when they have."""
+
+OPTIONAL = frozenset({"beyond_rendered_check", "claim_lt_st"})
+"""Sweeps a figure can do without (the rendered runs of the projection check)."""
+CACHED_ONLY = frozenset({"claim_lt_st"})
+"""Sweeps only read from the cache, never run by flycam-figures (claim_lt_st: 24 rendered runs, run on its own)."""
 
 
 def make_figures(
@@ -520,9 +527,9 @@ def make_figures(
     sections = []
     for name in names:
         sweeps, draw = FIGURES[name]
-        loaded = {s: load_results(s, index, cache=cache, run=run, jobs=jobs) for s in sweeps}
-        optional = {"beyond_rendered_check"}
-        if any(v is None for k, v in loaded.items() if k not in optional):
+        loaded = {s: load_results(s, index, cache=cache, run=run and s not in CACHED_ONLY, jobs=jobs)
+                  for s in sweeps}
+        if loaded[sweeps[0]] is None:  # the first sweep is the figure's own; the others may be partial or absent
             continue
         available = {k: v for k, v in loaded.items() if v is not None}
         paths, table = draw(available, out)

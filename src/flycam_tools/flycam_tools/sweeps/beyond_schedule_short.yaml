@@ -1,5 +1,6 @@
 # Beyond the paper (b): the drift gain schedule (multi-phase mapping M, core/extensions.py)
-# for the start speeds of Fig. 9 (the paper's single M is fig9_speed_*, same scenarios otherwise); LT and ST, N = 6 and 10, hold.
+# for the start speeds of Fig. 9 (the paper's single M is fig9_speed_*, same scenarios
+# otherwise); LT and ST, N = 6 and 10, hold.
 name: beyond_schedule_short
 scenario: lt
 set:
