@@ -9,11 +9,24 @@ than ``step_timeout`` seconds lets that drone keep its last goal (logged, and co
 final log line). Free-running (``lockstep: false``): a 25 Hz wall-clock timer, whatever has
 arrived is used.
 
+Speed (docs/PERFORMANCE.md): in "rendered" mode the images are drawn by ``render_workers``
+processes (:class:`flycam_world.render_pool.RenderPool`; 0 renders here; -1, the default, picks
+:func:`~flycam_world.render_pool.default_render_workers` or the ``FLYCAM_RENDER_WORKERS``
+environment variable). The pool starts rendering step k+1 as soon as step k is flown; the node
+publishes every small message of a step first and then each image the moment it is ready, so
+the agents start while the other images are still being drawn. In lockstep the world flies step
+k as soon as the N goals are in and waits for the recorder's acknowledgement of step k only
+before it publishes step k+1, so the recorder's writing overlaps the physics and the rendering;
+the recorder still holds every step before the next one is published. The end of a run logs the
+wall-clock time per step of each phase (flying, sensing, waiting for images, publishing, waiting
+for the agents, waiting for the recorder).
+
     python -m flycam_world.node --ros-args --params-file scenario.yaml -p use_sim_time:=true
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -36,11 +49,69 @@ from flycam_agent.ros_io import InputError, drone_topic
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, WorldState
 from flycam_world.bridge import world_config
 from flycam_world.core.scene import AgentObservation, DroneGoal, GroundTruth, World
+from flycam_world.render_pool import AUTO_RENDER_WORKERS, default_render_workers
 
-__all__ = ["WorldNode", "main"]
+__all__ = ["RENDER_WORKERS_ENV", "StepProfile", "WorldNode", "main", "render_workers_setting"]
 
 READY_POLL_S = 0.02
 TIMEOUT_POLL_S = 0.05
+#: environment variable read when the ``render_workers`` parameter is AUTO_RENDER_WORKERS (-1)
+RENDER_WORKERS_ENV = "FLYCAM_RENDER_WORKERS"
+_MS_PER_S = 1000.0
+
+
+def render_workers_setting(parameter: int, n_cameras: int, environ: dict[str, str] | None = None) -> int:
+    """Number of render workers for the ``render_workers`` parameter value.
+
+    ``>= 0``: that many. ``-1`` (AUTO): ``$FLYCAM_RENDER_WORKERS`` if set (an integer >= 0; a way
+    for launch scripts and benchmarks to choose without a params-file entry), else
+    :func:`default_render_workers`. ValueError on anything else.
+    """
+    env = os.environ if environ is None else environ
+    if parameter == AUTO_RENDER_WORKERS:
+        text = env.get(RENDER_WORKERS_ENV, "").strip()
+        if not text:
+            return default_render_workers(n_cameras)
+        try:
+            value = int(text)
+        except ValueError as err:
+            raise ValueError(f"{RENDER_WORKERS_ENV}={text!r} is not an integer >= 0") from err
+        if value < 0:
+            raise ValueError(f"{RENDER_WORKERS_ENV}={text!r} is not an integer >= 0")
+        return value
+    if parameter < 0:
+        raise ValueError(f"render_workers={parameter} must be >= 0, or {AUTO_RENDER_WORKERS} for the default")
+    return parameter
+
+
+class StepProfile:
+    """Wall-clock seconds per phase of the stepping, summed over a run (``time.perf_counter``).
+
+    Phases: ``fly`` (World.apply: controller and physics, then handing the next step to the
+    render pool), ``sense`` (odometry, neighbours, ground truth), ``images`` (waiting for images:
+    rendering in serial mode), ``publish`` (building and publishing messages), ``agents`` (from
+    the end of publishing to the last goal), ``recorder`` (after flying, waiting for the
+    recorder's acknowledgement).
+    """
+
+    PHASES = ("fly", "sense", "images", "publish", "agents", "recorder")
+
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(self.PHASES, 0.0)
+        self.steps = 0
+
+    def add(self, phase: str, seconds: float) -> None:
+        """Add ``seconds`` [s] to ``phase``."""
+        if phase not in self.seconds:
+            raise ValueError(f"StepProfile: unknown phase {phase!r}, expected one of {self.PHASES}")
+        self.seconds[phase] += max(0.0, seconds)
+
+    def summary(self) -> str:
+        """One line: mean milliseconds per step of each phase and their sum."""
+        steps = max(self.steps, 1)
+        parts = [f"{name} {_MS_PER_S * value / steps:.2f}" for name, value in self.seconds.items()]
+        total = _MS_PER_S * sum(self.seconds.values()) / steps
+        return f"profile, ms per step over {self.steps} steps: {', '.join(parts)} (sum {total:.2f})"
 
 
 class WorldNode(Node):
@@ -56,7 +127,17 @@ class WorldNode(Node):
         self.need_recorder = bool(self.declare_parameter(
             "wait_for_recorder", True, ParameterDescriptor(description="lockstep waits for the recorder's acks"),
         ).value)
-        factory = world_factory if world_factory is not None else (lambda s: World(world_config(s)))
+        requested = int(self.declare_parameter(
+            "render_workers", AUTO_RENDER_WORKERS,
+            ParameterDescriptor(description=f"rendered mode: render worker processes (0 = render in the world "
+                                            f"process; {AUTO_RENDER_WORKERS} = ${RENDER_WORKERS_ENV} or the "
+                                            f"default for this machine)"),
+        ).value)
+        rendered = self.scenario.camera_mode == "rendered"
+        self.render_workers = render_workers_setting(requested, self.scenario.n_cameras) if rendered else 0
+        workers = self.render_workers
+        factory = world_factory if world_factory is not None else (
+            lambda s: World(world_config(s), render_workers=workers))
         self.world = factory(self.scenario)
         self.ids: tuple[int, ...] = tuple(self.world.agent_ids)
         self.period = self.scenario.control_period
@@ -70,12 +151,15 @@ class WorldNode(Node):
         self.timeouts = 0
         self.rejected = 0
         self.started_wall = 0.0
+        self.published = -1  # last step published; lockstep: world.step == published (waiting for goals)
+        # or published + 1 (flown, waiting for the recorder's ack of `published`)
+        self.profile = StepProfile()
+        self.mark = time.perf_counter()  # end of the last profiled phase
 
         stream = ros_io.STREAM_QOS
         self.pub_clock = self.create_publisher(Clock, "/clock", stream)
         self.pub_truth = self.create_publisher(WorldState, ros_io.GROUND_TRUTH_TOPIC, stream)
         self.pubs: dict[int, dict[str, Any]] = {}
-        rendered = self.scenario.camera_mode == "rendered"
         for i in self.ids:
             self.pubs[i] = {
                 "camera": self.create_publisher(Image if rendered else Detection,
@@ -99,6 +183,10 @@ class WorldNode(Node):
             f"world: N={len(self.ids)}, trajectory {self.scenario.trajectory}, {self.world.total_steps} steps, "
             f"camera {self.scenario.camera_mode}, {'lockstep' if self.scenario.lockstep else 'free-running'}"
         )
+        if rendered:
+            pids = self.world.render_worker_pids
+            self.get_logger().info(f"render workers: {len(pids)}" + (f" (pids {' '.join(map(str, pids))})"
+                                                                      if pids else " (rendering in this process)"))
 
     # ------------------------------------------------------------------ start-up
     def _publish_mountings(self) -> None:
@@ -123,12 +211,15 @@ class WorldNode(Node):
         if self.running:
             return
         missing = self._expected_ready() - self.ready
+        if not self.world.render_pool_ready():
+            missing.add("render workers")
         if not missing:
             self.ready_timer.cancel()
             self.running = True
             self.started_wall = time.monotonic()
             self.get_logger().info(f"all {len(self.ready)} processes ready after "
                                    f"{self.started_wall - self.wait_started:.2f} s: starting")
+            self.mark = time.perf_counter()
             self._publish_step()
             if not self.scenario.lockstep:
                 self.free_timer = ros_io.wall_timer(self, self.period, self._free_tick)
@@ -164,41 +255,70 @@ class WorldNode(Node):
             self._maybe_advance()
 
     # ------------------------------------------------------------------ stepping
-    def _step_complete(self, k: int) -> bool:
-        have_goals = len(self.goals.get(k, {})) == len(self.ids)
-        return have_goals and (not self.need_recorder or k in self.acked)
+    def _goals_complete(self, k: int) -> bool:
+        return len(self.goals.get(k, {})) == len(self.ids)
+
+    def _ack_in(self, k: int) -> bool:
+        return not self.need_recorder or k in self.acked
+
+    def _lap(self, phase: str) -> None:
+        now = time.perf_counter()
+        self.profile.add(phase, now - self.mark)
+        self.mark = now
 
     def _maybe_advance(self) -> None:
-        if self.running and self.scenario.lockstep and not self.finished and self._step_complete(self.world.step):
-            self._advance()
+        """Lockstep: fly step k once its N goals are in; publish step k+1 once the recorder holds step k."""
+        if not (self.running and self.scenario.lockstep) or self.finished:
+            return
+        k = self.published
+        if self.world.step == k:
+            if not self._goals_complete(k):
+                return
+            self._lap("agents")
+            self._fly()
+        if self.world.step == k + 1 and self._ack_in(k):
+            self._lap("recorder")
+            self._next_step()
 
     def _check_step_timeout(self) -> None:
-        """Lockstep: a drone silent for step_timeout keeps its last goal; the world goes on."""
+        """Lockstep: a drone silent for step_timeout keeps its last goal; a late recorder is not waited for."""
         if not (self.running and self.scenario.lockstep) or self.finished:
             return
         waited = time.monotonic() - self.step_started
         if waited < self.scenario.step_timeout:
             return
-        k = self.world.step
-        missing = sorted(set(self.ids) - set(self.goals.get(k, {})))
-        recorder_late = self.need_recorder and k not in self.acked
+        k = self.published
+        missing = sorted(set(self.ids) - set(self.goals.get(k, {}))) if self.world.step == k else []
+        recorder_late = not self._ack_in(k)
         self.timeouts += 1
         self.get_logger().warning(
             f"step {k}: waited {waited:.1f} s; no goal from drones {missing}"
             f"{' and no recorder ack' if recorder_late else ''}: they keep their last goals"
         )
-        self._advance()
+        if self.world.step == k:
+            self._lap("agents")
+            self._fly()
+        self._lap("recorder")
+        self._next_step()
 
     def _free_tick(self) -> None:
         if self.running and not self.finished:
-            self._advance()
+            self._lap("agents")
+            self._fly()
+            self._next_step()
 
-    def _advance(self) -> None:
+    def _fly(self) -> None:
+        """Fly the current step with the goals that are in (the pool starts on the next step's images)."""
         k = self.world.step
         self.world.apply(self.goals.pop(k, {}))
         for old in [s for s in self.goals if s < k]:
             del self.goals[old]
-        self.acked.discard(k)
+        self.profile.steps += 1
+        self._lap("fly")
+
+    def _next_step(self) -> None:
+        """After flying step k: publish step k+1, or end the run."""
+        self.acked.discard(self.published)
         if self.world.done:
             wall = time.monotonic() - self.started_wall
             steps = self.world.total_steps
@@ -207,6 +327,7 @@ class WorldNode(Node):
                 f"{steps * self.period / max(wall, 1e-9):.2f}x real time), {self.timeouts} step timeouts, "
                 f"{self.rejected} rejected messages"
             )
+            self.get_logger().info(f"{self.profile.summary()}; {self.render_workers} render workers")
             self._finish(0)
             return
         self._publish_step()
@@ -217,28 +338,37 @@ class WorldNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def _publish_step(self) -> None:
-        observation = self.world.sense()
+        """Publish the current step: clock, every small message, ground truth, then each image as it is ready."""
+        observation = self.world.sense(images=False)
         k = observation.step
+        self.published = k
+        self._lap("sense")
         stamp = ros_io.stamp_of_step(k, self.period)
         self.pub_clock.publish(Clock(clock=stamp))
         for i in self.ids:
             self._publish_agent(observation.agents[i], stamp)
         self.pub_truth.publish(self._truth_msg(observation.ground_truth, stamp))
+        self._lap("publish")
+        if self.scenario.camera_mode == "rendered":
+            for i, image in self.world.images_as_ready():
+                self._lap("images")
+                self._publish_image(i, image, stamp)
+                self._lap("publish")
         self.step_started = time.monotonic()
+
+    def _publish_image(self, agent_id: int, pixels: np.ndarray, stamp: Any) -> None:
+        size = self.scenario.image_size
+        image = Image(header=Header(stamp=stamp, frame_id=f"fc{agent_id}/camera_optical"), height=size, width=size,
+                      encoding="rgb8", is_bigendian=0, step=3 * size)
+        image.data = np.ascontiguousarray(pixels, dtype=np.uint8).tobytes()
+        self.pubs[agent_id]["camera"].publish(image)
 
     def _publish_agent(self, seen: AgentObservation, stamp: Any) -> None:
         i = seen.agent_id
         pubs = self.pubs[i]
-        size = self.scenario.image_size
         optical = f"fc{i}/camera_optical"
-        if seen.image is not None:
-            image = Image(header=Header(stamp=stamp, frame_id=optical), height=size, width=size, encoding="rgb8",
-                          is_bigendian=0, step=3 * size)
-            image.data = np.ascontiguousarray(seen.image, dtype=np.uint8).tobytes()
-            pubs["camera"].publish(image)
-        else:
+        if seen.projection is not None:  # projection mode (the images follow in _publish_step)
             projection = seen.projection
-            assert projection is not None
             pubs["camera"].publish(Detection(
                 header=Header(stamp=stamp, frame_id=optical), agent_id=i, step=seen.step,
                 status=Detection.DETECTED if projection.in_image else Detection.NOT_VISIBLE,
