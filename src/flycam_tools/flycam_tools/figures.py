@@ -420,7 +420,8 @@ def beyond_heading(results: Mapping[str, Results], out: pathlib.Path) -> tuple[l
         ax.set_xticks(proj.values("n_cameras"))
         _ratio_axes(ax, "number of cameras N")
         ax.set_title(f"{traj}: view ratio per heading mode", fontsize="medium")
-        ax.legend(fontsize="x-small", loc="lower left")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize="small")
     fig.suptitle("Heading modes (SPEC 4) on LT and ST, default parameters; + = rendered camera run")
     header = ("trajectory", "heading", "N", "mean (proj.)", "min (proj.)", "mean (rendered)", "min (rendered)",
               "steps whose ratio differs")
@@ -461,33 +462,35 @@ def beyond_schedule(results: Mapping[str, Results], out: pathlib.Path) -> tuple[
 
 
 def beyond_lost(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
-    """Beyond (c): view ratio around a forced loss of every detection, with and without the lost-target memory."""
+    """Beyond (c): view ratio around a forced loss of detections, with and without the lost-target memory."""
     res = results["beyond_lost"]
-    ns = res.values("n_cameras")
+    cases = [(t, a) for t in res.values("trajectory") for a in res.values("blackout_agents")]
     lengths = res.values("blackout_steps")
-    fig, axes = _figure(len(ns), len(lengths))
+    fig, axes = _figure(len(cases), len(lengths))
     table = []
-    for r, n in enumerate(ns):
+    for r, (traj, agents) in enumerate(cases):
         for c, length in enumerate(lengths):
             ax = axes[r, c]
             start = 0
-            for grid, result in res.select(n_cameras=n, blackout_steps=length):
-                scenario = result["scenario"]
-                start = int(scenario["blackout_start"])
-                strategy = grid["lost_strategy"]
+            for grid, result in res.select(trajectory=traj, blackout_agents=agents, blackout_steps=length):
+                start = int(result["scenario"]["blackout_start"])
+                n, strategy = grid["n_cameras"], grid["lost_strategy"]
                 ratio = result["series"]["view_ratio"]
-                ax.plot(result["series"]["step"], ratio, lw=1.2, ls="-" if strategy == "off" else "--",
-                        label=f"lost strategy {strategy}")
+                ax.plot(result["series"]["step"], ratio, lw=1.2, color=N_COLOURS.get(n),
+                        ls="-" if strategy == "off" else "--", label=f"N={n}, lost strategy {strategy}")
                 rec = lost_recovery(ratio, start=start, steps=int(length))
-                table.append((n, length, strategy, rec["before"], rec["min_after"], rec["recovery_steps"],
-                              result["view_ratio_mean"]))
+                table.append((traj, "all" if agents == 0 else f"1..{agents}", n, length, strategy, rec["min_after"],
+                              rec["recovery_steps"], result["view_ratio_mean"]))
             ax.axvspan(start, start + int(length), color="grey", alpha=0.25, label="detections forced lost")
             _ratio_axes(ax, "time step k")
-            ax.set_title(f"T1, N={n}: all detections lost for {length} steps", fontsize="medium")
-            ax.legend(fontsize="x-small", loc="lower left")
-    fig.suptitle("Forced loss of the target (p_m = 1 from step 230, T1's first turn), heading hold")
-    header = ("N", "blackout [steps]", "lost strategy", "ratio before", "min ratio after start",
-              "steps to recover after the blackout", "mean ratio (600 steps)")
+            who = "every agent" if agents == 0 else f"agents 1..{agents}"
+            ax.set_title(f"{traj}: {who} blind for {length} steps", fontsize="medium")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=5, fontsize="small")
+    fig.suptitle("Forced loss of the target (p_m = 1 from step 50), heading hold: paper (solid) vs lost-target "
+                 "memory (dashed)")
+    header = ("trajectory", "blind agents", "N", "blackout [steps]", "lost strategy", "min ratio from the start",
+              "steps to recover after the blackout", "mean ratio")
     return [_save(fig, out / "fig_beyond_lost.png")], _table(header, table)
 
 
