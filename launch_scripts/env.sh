@@ -3,8 +3,8 @@
 # Puts the venv and the flycam_msgs build on the paths, keeps DDS on this machine
 # (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and picks a ROS_DOMAIN_ID for this run.
 # ROS_DOMAIN_ID: kept when already set (so all processes of one run share it); otherwise
-# the first id in 0..101 not held by another run on this machine (lock files in
-# /tmp/flycam-domains, released when the holding shell exits).
+# the first id in 0..101 not held by another run on this machine (flock on
+# /tmp/flycam-domains/<id>.lock, released when this shell and its children have exited).
 
 _flycam_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export FLYCAM_ROOT="$_flycam_root"
@@ -24,26 +24,22 @@ export FASTRTPS_DEFAULT_PROFILES_FILE="$_flycam_root/launch_scripts/fastdds_prof
 export PYTHONUNBUFFERED=1
 
 if [ -z "${ROS_DOMAIN_ID:-}" ]; then
-  # The holder is the shell that sourced this file ($BASHPID: in a subshell $$ would name the
-  # long-lived parent and the id would never be released).
-  _flycam_me="${BASHPID:-$$}"
+  # Claim the first id whose lock file nobody holds: flock on an fd of this shell. The lock lives
+  # as long as this shell or any process it starts (they inherit the fd), and is released by the
+  # kernel when the last of them exits: no stale claims, no race between two shells.
   mkdir -p /tmp/flycam-domains
   for _flycam_id in $(seq 0 101); do
-    _flycam_lock="/tmp/flycam-domains/$_flycam_id.pid"
-    _flycam_holder="$(cat "$_flycam_lock" 2>/dev/null || true)"
-    if [ -n "$_flycam_holder" ]; then
-      kill -0 "$_flycam_holder" 2>/dev/null && continue
-      rm -f "$_flycam_lock"  # its holder is gone
-    fi
-    # noclobber makes the claim atomic: of two shells racing for an id, one creates the file
-    if (set -C; echo "$_flycam_me" >"$_flycam_lock") 2>/dev/null; then
+    exec {_flycam_fd}>>"/tmp/flycam-domains/$_flycam_id.lock"
+    if flock -n "$_flycam_fd"; then
       export ROS_DOMAIN_ID="$_flycam_id"
+      export FLYCAM_DOMAIN_LOCK_FD="$_flycam_fd"
       break
     fi
+    exec {_flycam_fd}>&-
   done
   if [ -z "${ROS_DOMAIN_ID:-}" ]; then
-    echo "flycam env: no free ROS_DOMAIN_ID in 0..101 (see /tmp/flycam-domains)" >&2
+    echo "flycam env: no free ROS_DOMAIN_ID in 0..101 (every /tmp/flycam-domains/*.lock is held)" >&2
     return 1 2>/dev/null || exit 1
   fi
 fi
-unset _flycam_root _flycam_install _flycam_site _flycam_id _flycam_lock _flycam_holder _flycam_me
+unset _flycam_root _flycam_install _flycam_site _flycam_id _flycam_fd
