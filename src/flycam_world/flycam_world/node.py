@@ -85,7 +85,9 @@ def render_workers_setting(parameter: int, n_cameras: int, environ: dict[str, st
 
 
 class StepProfile:
-    """Wall-clock seconds per phase of the stepping, summed over a run (``time.perf_counter``).
+    """Seconds per phase of the stepping, summed over a run: wall clock (``time.perf_counter``) and
+    the CPU time of the node's own thread in it (``time.thread_time``; wall minus CPU is waiting
+    or being preempted).
 
     Phases: ``fly`` (World.apply: controller and physics, then handing the next step to the
     render pool), ``sense`` (odometry, neighbours, ground truth), ``images`` (waiting for images:
@@ -98,20 +100,25 @@ class StepProfile:
 
     def __init__(self) -> None:
         self.seconds = dict.fromkeys(self.PHASES, 0.0)
+        self.cpu_seconds = dict.fromkeys(self.PHASES, 0.0)
         self.steps = 0
 
-    def add(self, phase: str, seconds: float) -> None:
-        """Add ``seconds`` [s] to ``phase``."""
+    def add(self, phase: str, seconds: float, cpu_seconds: float = 0.0) -> None:
+        """Add ``seconds`` [s] of wall clock, of which ``cpu_seconds`` [s] on the CPU, to ``phase``."""
         if phase not in self.seconds:
             raise ValueError(f"StepProfile: unknown phase {phase!r}, expected one of {self.PHASES}")
         self.seconds[phase] += max(0.0, seconds)
+        self.cpu_seconds[phase] += max(0.0, cpu_seconds)
 
     def summary(self) -> str:
-        """One line: mean milliseconds per step of each phase and their sum."""
+        """One line: mean milliseconds per step of each phase (and its CPU part) and the sums."""
         steps = max(self.steps, 1)
-        parts = [f"{name} {_MS_PER_S * value / steps:.2f}" for name, value in self.seconds.items()]
+        parts = [f"{name} {_MS_PER_S * self.seconds[name] / steps:.2f}" for name in self.PHASES]
+        cpu = [f"{name} {_MS_PER_S * self.cpu_seconds[name] / steps:.2f}" for name in self.PHASES]
         total = _MS_PER_S * sum(self.seconds.values()) / steps
-        return f"profile, ms per step over {self.steps} steps: {', '.join(parts)} (sum {total:.2f})"
+        total_cpu = _MS_PER_S * sum(self.cpu_seconds.values()) / steps
+        return (f"profile, ms per step over {self.steps} steps: {', '.join(parts)} (sum {total:.2f}); "
+                f"node thread CPU: {', '.join(cpu)} (sum {total_cpu:.2f})")
 
 
 class WorldNode(Node):
@@ -155,6 +162,7 @@ class WorldNode(Node):
         # or published + 1 (flown, waiting for the recorder's ack of `published`)
         self.profile = StepProfile()
         self.mark = time.perf_counter()  # end of the last profiled phase
+        self.mark_cpu = time.thread_time()
 
         stream = ros_io.STREAM_QOS
         self.pub_clock = self.create_publisher(Clock, "/clock", stream)
@@ -220,6 +228,7 @@ class WorldNode(Node):
             self.get_logger().info(f"all {len(self.ready)} processes ready after "
                                    f"{self.started_wall - self.wait_started:.2f} s: starting")
             self.mark = time.perf_counter()
+            self.mark_cpu = time.thread_time()
             self._publish_step()
             if not self.scenario.lockstep:
                 self.free_timer = ros_io.wall_timer(self, self.period, self._free_tick)
@@ -263,8 +272,10 @@ class WorldNode(Node):
 
     def _lap(self, phase: str) -> None:
         now = time.perf_counter()
-        self.profile.add(phase, now - self.mark)
+        cpu = time.thread_time()
+        self.profile.add(phase, now - self.mark, cpu - self.mark_cpu)
         self.mark = now
+        self.mark_cpu = cpu
 
     def _maybe_advance(self) -> None:
         """Lockstep: fly step k once its N goals are in; publish step k+1 once the recorder holds step k."""

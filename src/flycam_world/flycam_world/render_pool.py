@@ -253,9 +253,9 @@ class RenderPool:
                 pass
         self._received.clear()
         self._batch += 1
-        for conn, work in zip(self._conns, jobs, strict=True):
+        for number, work in enumerate(jobs):
             if work:
-                self._send(conn, ("render", self._batch, scene_pose, work))
+                self._send(number, ("render", self._batch, scene_pose, work))
         self._outstanding = {index for work in jobs for index, _, _ in work}
 
     def results(self) -> Iterator[tuple[int, NDArray[np.uint8]]]:
@@ -282,12 +282,13 @@ class RenderPool:
         return [images[index] for index in range(len(poses))]
 
     # ------------------------------------------------------------------ pipes
-    def _send(self, conn: mpc.Connection, message: tuple[Any, ...]) -> None:
+    def _send(self, number: int, message: tuple[Any, ...]) -> None:
         try:
-            conn.send(message)
+            self._conns[number].send(message)
         except OSError as err:
-            self._check_alive()
-            raise RenderPoolError(f"render worker pipe failed: {err}") from err
+            proc = self._procs[number]
+            proc.join(TERMINATE_TIMEOUT_S)
+            raise RenderPoolError(f"render worker {proc.pid} died (exit code {proc.exitcode}; {err})") from err
 
     def _wait_for_replies(self) -> None:
         """Receive every message that is there, waiting for at least one (with a timeout)."""
