@@ -1,5 +1,6 @@
 # Paper Fig. 7 (c, d): missed detections with probability p_m per frame, p_m in [0, 0.5],
-# T1 and T2, two seeds for the spread. Budget: N = 6, heading hold, projection camera.
+# T1 and T2 (and LT, ST, where the method works), two seeds for the spread.
+# Budget: N = 6, heading hold, projection camera.
 name: fig7_miss
 scenario: t1
 set:
@@ -7,6 +8,6 @@ set:
   heading_mode: hold
   n_cameras: 6
 grid:
-  trajectory: [T1, T2]
+  trajectory: [T1, T2, LT, ST]
   miss_pm: [0.0, 0.25, 0.5]
   seed: [0, 1]

@@ -1,5 +1,6 @@
 # Paper Fig. 7 (a, b): Gaussian noise sigma_n = p_n W on each image axis, p_n in [0, 0.1],
-# T1 and T2, two seeds for the spread. Budget: N = 6, heading hold, projection camera.
+# T1 and T2 (and LT, ST, where the method works), two seeds for the spread.
+# Budget: N = 6, heading hold, projection camera.
 name: fig7_noise
 scenario: t1
 set:
@@ -7,6 +8,6 @@ set:
   heading_mode: hold
   n_cameras: 6
 grid:
-  trajectory: [T1, T2]
+  trajectory: [T1, T2, LT, ST]
   noise_pn: [0.0, 0.05, 0.1]
   seed: [0, 1]
