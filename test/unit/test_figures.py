@@ -93,7 +93,7 @@ def test_make_figures_writes_every_png_and_the_tables(synthetic_cache: pathlib.P
 def test_missing_runs_are_skipped_without_running(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
     paths = figures.make_figures(cache=tmp_path / "empty", out=tmp_path / "out", run=False, only=["fig5"])
     assert paths == []
-    assert "fig5_alpha: none of its 16 runs is in" in capsys.readouterr().err
+    assert "fig5_alpha: none of its 32 runs is in" in capsys.readouterr().err
     assert not (tmp_path / "out" / "tables.md").exists()
 
 

@@ -315,7 +315,7 @@ def fig7(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathli
     trajectories = list(dict.fromkeys(t for name, _, _ in panels for t in results[name].values("trajectory")))
     fig, axes = _figure(len(panels), len(trajectories))
     table = []
-    letters = iter("abcd")
+    letters = iter("abcdefghijklmnop")
     for r, (name, axis, xlabel) in enumerate(panels):
         res = results[name]
         for c, traj in enumerate(trajectories):
