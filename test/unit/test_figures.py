@@ -74,6 +74,7 @@ def synthetic_cache(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
 
 def test_make_figures_writes_every_png_and_the_tables(synthetic_cache: pathlib.Path, tmp_path: pathlib.Path) -> None:
     paths = figures.make_figures(cache=synthetic_cache, out=tmp_path, run=False)
+    assert paths == [tmp_path / p.name for p in paths]
     names = sorted(p.name for p in paths)
     assert names == sorted([
         "fig4_ratio_t1_t2.png", "fig5_alpha.png", "fig6_tau.png", "fig7_noise.png", "fig9_speed.png",
@@ -123,11 +124,12 @@ def test_unknown_figure_is_an_error(tmp_path: pathlib.Path) -> None:
 
 def test_main_reports_wall_time(synthetic_cache: pathlib.Path, tmp_path: pathlib.Path,
                                 capsys: pytest.CaptureFixture[str]) -> None:
-    code = figures.main(["--cache", str(synthetic_cache), "--out", str(tmp_path), "--no-run", "--only", "fig6"])
+    code = figures.main(["--cache", str(synthetic_cache), "--out", str(tmp_path), "--no-run", "--only", "fig4"])
     assert code == 0
     out = capsys.readouterr().out
-    assert "fig6_tau.png" in out and "wall time" in out
-    assert (tmp_path / "fig6_tau.png").is_file()
+    assert "fig4_ratio_t1_t2.png" in out and "wall time" in out
+    assert (tmp_path / "fig4_ratio_t1_t2.png").is_file()
+    assert figures.main(["--cache", str(synthetic_cache), "--out", str(tmp_path), "--no-run", "--only", "x"]) == 2
 
 
 def test_result_index_matches_older_results_by_content(tmp_path: pathlib.Path) -> None:
