@@ -276,3 +276,19 @@ def test_render_workers_setting() -> None:
         render_workers_setting(-1, 6, environ={RENDER_WORKERS_ENV: "two"})
     with pytest.raises(ValueError, match="render_workers=-2 must be >= 0"):
         render_workers_setting(-2, 6, environ={})
+
+
+@pytest.mark.ros
+def test_step_profile_sums_phases() -> None:
+    from flycam_world.node import StepProfile
+
+    profile = StepProfile()
+    profile.add("fly", 0.004, 0.003)
+    profile.add("images", 0.006, 0.001)
+    profile.add("images", -1.0)  # a clock step backwards is not negative time
+    profile.steps = 2
+    line = profile.summary()
+    assert "fly 2.00, sense 0.00, images 3.00," in line and "(sum 5.00)" in line
+    assert "node thread CPU: fly 1.50, sense 0.00, images 0.50," in line and "(sum 2.00)" in line
+    with pytest.raises(ValueError, match="unknown phase 'render'"):
+        profile.add("render", 1.0)
