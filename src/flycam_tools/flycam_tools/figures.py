@@ -260,7 +260,7 @@ def fig4(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathli
                               result["first_step_below_one"], result["centre_distance_mean"]))
             _ratio_axes(ax, "time step k")
             ax.set_title(f"{traj}, heading {heading}: view ratio ({SMOOTH_STEPS}-step mean)", fontsize="medium")
-            ax.legend(fontsize="small", loc="lower left")
+            ax.legend(fontsize="small", loc="upper right")
     fig.suptitle("Fig. 4: ratio of cameras viewing the target over time (projection camera)")
     text = _table(("trajectory", "heading", "N", "mean ratio", "min ratio", "first step < 1",
                    "mean centre-target distance [m]"), table)
@@ -336,7 +336,8 @@ def fig7(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathli
             _ratio_axes(ax, xlabel)
             ax.set_title(f"({next(letters)}) {traj}, N = 6", fontsize="medium")
             ax.legend(fontsize="small")
-    fig.suptitle("Fig. 7: detection noise (a, b) and missed detections (c, d) (heading hold, projection camera)")
+    fig.suptitle("Fig. 7: detection noise p_n (top row) and missed detections p_m (bottom row), heading hold, "
+                 "projection camera")
     header = ("trajectory", "parameter", "value", "mean ratio (seed mean)", "seed min", "seed max", "min ratio")
     return [_save(fig, out / "fig7_noise.png")], _table(header, table)
 
