@@ -6,8 +6,9 @@ RTPS/DDS packets: UDP to or from the ports 7400-7700 (the RTPS well-known ports 
 and 1), or any packet whose bytes hold the RTPS magic "RTPS" (every RTPS message starts with it,
 whatever the domain: this catches the run's own domain, whose port block 7400 + 250 d may lie in
 the ephemeral range where a port rule would also count unrelated traffic). The count must be 0.
-A positive control (one UDP datagram with a marker sent to the default gateway after the run,
-before the capture stops) proves the capture was live and parsed.
+The capture is known to be live because tcpdump said "listening on <interface>" before the run
+started, and its own closing count of captured packets must equal what the pcap reader parsed.
+(No control packet is sent: nothing in this project may send to an address outside the machine.)
 
 Skips cleanly without tcpdump, without root, or without a default route.
 """
@@ -16,9 +17,9 @@ from __future__ import annotations
 
 import os
 import pathlib
+import re
 import shutil
 import signal
-import socket
 import struct
 import subprocess
 import time
@@ -34,8 +35,6 @@ N = 12
 STEPS = 100
 RTPS_MAGIC = b"RTPS"
 RTPS_WELL_KNOWN_PORTS = range(7400, 7701)
-CONTROL_PORT = 9  # discard
-CONTROL_MARKER = b"flycam-capture-control"
 START_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 10.0
 POLL_S = 0.05
@@ -161,7 +160,7 @@ def test_a_run_sends_no_dds_packets_on_the_network(tmp_path: pathlib.Path, ros_e
     route = default_route()
     if route is None:
         pytest.skip("no default route (ip route): no network interface to watch")
-    interface, gateway = route
+    interface, _gateway = route
     pcap, log = tmp_path / "capture.pcap", tmp_path / "tcpdump.log"
     with log.open("wb") as log_stream:
         tcpdump = subprocess.Popen(["tcpdump", "-i", interface, "-n", "-U", "-w", str(pcap)],
@@ -169,10 +168,6 @@ def test_a_run_sends_no_dds_packets_on_the_network(tmp_path: pathlib.Path, ros_e
     try:
         _wait_listening(tcpdump, log)
         run_formation(tmp_path / "run", ["--n", str(N), "--set", f"steps={STEPS}"], env=ros_env)
-        if gateway is not None:
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-                sock.sendto(CONTROL_MARKER, (gateway, CONTROL_PORT))
-            time.sleep(0.5)  # let the control datagram reach the capture buffer before the stop
     finally:
         if tcpdump.poll() is None:
             tcpdump.send_signal(signal.SIGINT)
@@ -184,9 +179,9 @@ def test_a_run_sends_no_dds_packets_on_the_network(tmp_path: pathlib.Path, ros_e
     packets = read_pcap(pcap)
     domain_id = int(ros_env["ROS_DOMAIN_ID"])
     dds = [p for p in packets if is_dds(p)]
-    controls = sum(CONTROL_MARKER in p.data for p in packets)
     print(f"{interface}: {len(packets)} packets captured during an N={N} run of {STEPS} steps "
-          f"(domain {domain_id}); DDS/RTPS packets: {len(dds)}; control datagrams seen: {controls}")
+          f"(domain {domain_id}); DDS/RTPS packets: {len(dds)}")
     assert not dds, f"{len(dds)} DDS packets left the machine, e.g. ports {[p.ports for p in dds[:5]]}"
-    if gateway is not None:
-        assert controls >= 1, "the capture did not see the control datagram: it proves nothing"
+    match = re.search(r"(\d+) packets? captured", log.read_text(errors="replace"))
+    assert match is not None, "tcpdump did not report its capture count"
+    assert int(match.group(1)) == len(packets), "the pcap reader missed packets tcpdump captured"
