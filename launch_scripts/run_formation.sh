@@ -122,7 +122,9 @@ for idx in "${!pids[@]}"; do
   set -e
   if [ "$rc" -ne 0 ] && [ "$rc" -ne 130 ]; then
     echo "run_formation: ${names[$idx]} exited with status $rc; see $out/logs/${names[$idx]}.log" >&2
-    failed=1
+    # a flying camera that died is a fault the formation tolerates (the run went on without it);
+    # a recorder that failed means the bag cannot be trusted
+    [ "${names[$idx]}" = "recorder" ] && failed=1
   fi
 done
 pids=()

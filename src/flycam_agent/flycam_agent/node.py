@@ -73,7 +73,8 @@ class AgentNode(Node):
         self.neighbour_ids = ring_neighbours(self.scenario.n_cameras, self.agent_id, self.scenario.neighbours)
         if self.agent_id > self.scenario.n_cameras:
             raise ValueError(f"agent id {self.agent_id} is outside 1..n_cameras={self.scenario.n_cameras}")
-        self.camera: FlyingCamera | None = None  # built when the camera mounting R_c arrives
+        self.mounting: np.ndarray | None = None  # R_c, from camera/mounting
+        self.camera: FlyingCamera | None = None  # built at the first step with all sensors (join)
         self.step = 0  # the step in progress
         self.predicted_result: PredictResult | None = None
         self.consensus_velocity: np.ndarray | None = None
@@ -116,7 +117,7 @@ class AgentNode(Node):
     # ------------------------------------------------------------------ readiness
     def _missing_for_ready(self) -> list[str]:
         """What the ready handshake still waits for (empty when ready)."""
-        missing = [] if self.camera is not None else ["camera mounting"]
+        missing = [] if self.mounting is not None else ["camera mounting"]
         own_inputs = [ros_io.IMAGE if self.scenario.camera_mode == "rendered" else ros_io.PROJECTION,
                       ros_io.ODOM, ros_io.NEIGHBOURS]
         namespace = self.get_namespace()
@@ -155,6 +156,8 @@ class AgentNode(Node):
 
     def _check_step(self, step: int, what: str) -> bool:
         """True when ``step`` may be buffered; logs and counts stale or future messages."""
+        if self.camera is None:  # not joined yet: the first complete step will be the start
+            return True
         if step < self.step:
             if self.scenario.lockstep:
                 self._reject(what, InputError(f"stale step {step}, working on step {self.step}"))
@@ -165,16 +168,35 @@ class AgentNode(Node):
         return True
 
     def _on_mounting(self, msg: TransformStamped) -> None:
-        if self.camera is not None:
+        if self.mounting is not None:
             return
         try:
             q = ros_io.finite_vector(msg.transform.rotation, "camera mounting", "xyzw")
-            mounting = quat_to_matrix(q)
+            self.mounting = quat_to_matrix(q)
         except ValueError as err:
             self._reject("camera mounting", err)
             return
-        self.camera = FlyingCamera(self.config, self.agent_id, self.neighbour_ids, mounting, self.scenario.seed)
         self._advance()
+
+    def _join(self) -> bool:
+        """Build the agent core at the first step with every sensor: step 0, or later for an agent
+        (re)started in a run in progress (it then starts from its odometry velocity)."""
+        if self.mounting is None:
+            return False
+        complete = set(self.sensors["image"]) & set(self.sensors["odom"]) & set(self.sensors["neighbours"])
+        if not complete:
+            return False
+        first = min(complete)
+        start_velocity = None if first == 0 else self.sensors["odom"][first][2]
+        self.camera = FlyingCamera(self.config, self.agent_id, self.neighbour_ids, self.mounting, self.scenario.seed,
+                                   start_step=first, start_velocity=start_velocity)
+        for buffer in self.sensors.values():
+            for old in [s for s in buffer if s < first]:
+                del buffer[old]
+        self.step = first
+        if first > 0:
+            self.get_logger().info(f"joined the run at step {first}")
+        return True
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         if msg.width != self.config.image_size or msg.height != self.config.image_size:
@@ -215,10 +237,12 @@ class AgentNode(Node):
         try:
             position = ros_io.finite_vector(msg.pose.pose.position, "odometry position")
             attitude = ros_io.finite_vector(msg.pose.pose.orientation, "odometry orientation", "xyzw")
-        except InputError as err:
+            velocity_body = ros_io.finite_vector(msg.twist.twist.linear, "odometry velocity")
+            velocity = quat_to_matrix(attitude) @ velocity_body  # twist is in the body frame (REP-105)
+        except ValueError as err:
             self._reject(f"odometry of step {step}", err)
             return
-        self._buffer("odom", step, (position, attitude))
+        self._buffer("odom", step, (position, attitude, velocity))
 
     def _on_neighbours(self, msg: NeighbourReadings) -> None:
         what = f"neighbour readings of step {msg.step}"
@@ -264,7 +288,7 @@ class AgentNode(Node):
         return handler
 
     def _buffer(self, kind: str, step: int, value: Any) -> None:
-        if not self.scenario.lockstep and step > self.step:
+        if not self.scenario.lockstep and self.camera is not None and step > self.step:
             self._finish_late_step(step)
         self.sensors[kind][step] = value
         self._advance()
@@ -282,6 +306,8 @@ class AgentNode(Node):
 
     def _advance(self) -> None:
         """Run every round whose inputs are complete (possibly several steps)."""
+        if self.camera is None and not self._join():
+            return
         while self.camera is not None:
             k = self.step
             if self.predicted_result is None:
@@ -343,7 +369,7 @@ class AgentNode(Node):
     def _round_predict(self) -> None:
         assert self.camera is not None
         k = self.step
-        _, attitude = self.sensors["odom"][k]
+        _, attitude, _ = self.sensors["odom"][k]
         observed = self.sensors["image"][k]
         if isinstance(observed, TargetDetection):
             result = self.camera.predict(k, attitude_xyzw=attitude, detection=observed)
@@ -360,7 +386,7 @@ class AgentNode(Node):
     def _round_decide(self) -> None:
         assert self.camera is not None and self.predicted_result is not None
         k = self.step
-        position, _ = self.sensors["odom"][k]
+        position, _, _ = self.sensors["odom"][k]
         readings = self.sensors["neighbours"][k]
         goal = self.camera.decide(
             k, position_odom=position,

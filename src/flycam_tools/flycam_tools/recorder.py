@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import struct
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -44,6 +45,7 @@ from flycam_tools.errors import FlycamError
 __all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
 
 CDR_HEADER = 4  # encapsulation bytes before the message
+AGENT_SUFFIXES = (ros_io.PREDICTED, ros_io.CONSENSUS, ros_io.DETECTION, ros_io.GOAL)  # what an agent publishes
 STAMP = struct.Struct("<iI")  # builtin_interfaces/Time (sec int32, nanosec uint32), CDR little endian
 
 
@@ -103,6 +105,11 @@ class RecorderNode(Node):
             self.writer.add_topic(topic.name, topic.msgtype)
         self.writer.add_topic(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck))  # its own acks, written as sent
         self.pending: dict[int, dict[str, bytes]] = {}
+        self.last_arrival = time.monotonic()
+        # drones whose agent messages stopped (killed agent): a step is complete without them
+        self.silent: set[int] = set()
+        self.agent_topics = {i: {ros_io.drone_topic(i, suffix) for suffix in AGENT_SUFFIXES}
+                             for i in range(1, self.scenario.n_cameras + 1)}
         self.next_step = 0  # first step not yet written
         self.counts = {t.name: 0 for t in self.topics}
         self.acks_sent = 0
@@ -115,6 +122,7 @@ class RecorderNode(Node):
         self.pub_ready = self.create_publisher(StepAck, ros_io.READY_TOPIC, ros_io.LATCHED_QOS)
         self.ready_sent = False
         self.ready_timer = ros_io.wall_timer(self, 0.02, self._check_ready)
+        self.silence_timer = ros_io.wall_timer(self, 0.05, self._check_silence)
         self.get_logger().info(f"recording {len(self.topics)} topics into {output}")
 
     def _check_ready(self) -> None:
@@ -131,6 +139,7 @@ class RecorderNode(Node):
     def _handler(self, topic: RecordedTopic) -> Callable[[bytes], None]:
         def handler(data: bytes) -> None:
             self.counts[topic.name] += 1
+            self.last_arrival = time.monotonic()
             stamp = stamp_ns_of_cdr(data)
             if not topic.per_step:
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
@@ -140,6 +149,9 @@ class RecorderNode(Node):
                 self.get_logger().warning(f"{topic.name}: message of step {step} after that step was written")
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
                 return
+            for i in [i for i in self.silent if topic.name in self.agent_topics[i]]:
+                self.silent.discard(i)
+                self.get_logger().info(f"drone {i} is heard again ({topic.name} of step {step})")
             bucket = self.pending.setdefault(step, {})
             if topic.name in bucket:
                 self.get_logger().warning(f"{topic.name}: second message of step {step}; keeping both")
@@ -148,9 +160,28 @@ class RecorderNode(Node):
             self._flush_complete()
         return handler
 
+    def _expected(self) -> int:
+        """Messages a complete step holds: every topic, less the agent topics of silent drones."""
+        return len(self.per_step) - len(AGENT_SUFFIXES) * len(self.silent)
+
     def _flush_complete(self) -> None:
-        while len(self.pending.get(self.next_step, {})) == len(self.per_step):
+        while len(self.pending.get(self.next_step, {})) >= self._expected() and self.next_step in self.pending:
             self._write_step(self.next_step)
+
+    def _check_silence(self) -> None:
+        """A drone whose agent messages are late by share_timeout, while everything else of the step is in,
+        is silent (its agent died): the step is complete without it."""
+        bucket = self.pending.get(self.next_step)
+        if not bucket or time.monotonic() - self.last_arrival < self.scenario.share_timeout:
+            return
+        missing = {t.name for t in self.per_step} - set(bucket)
+        late = {i for i, topics in self.agent_topics.items() if missing & topics and i not in self.silent}
+        if not late or any(not any(name in topics for topics in self.agent_topics.values()) for name in missing):
+            return  # nothing new, or a world message is missing: that is the world's to time out
+        self.silent.update(late)
+        self.get_logger().warning(f"step {self.next_step}: nothing from drones {sorted(late)} for "
+                                  f"{self.scenario.share_timeout:.1f} s: recording without them")
+        self._flush_complete()
 
     def _write_step(self, step: int) -> None:
         bucket = self.pending.pop(step, {})
@@ -159,7 +190,7 @@ class RecorderNode(Node):
             data = bucket.get(topic.name)
             if data is not None:
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
-        if len(bucket) == len(self.per_step):
+        if len(bucket) >= self._expected():
             ack = StepAck(header=Header(stamp=Time(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)),
                           node="recorder", step=step, message_count=len(bucket))
             self.pub_ack.publish(ack)

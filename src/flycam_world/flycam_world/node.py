@@ -156,6 +156,7 @@ class WorldNode(Node):
         self.exit_code = 0
         self.step_started = 0.0
         self.timeouts = 0
+        self.silent: set[int] = set()  # drones that missed step_timeout; not waited for until heard again
         self.rejected = 0
         self.started_wall = 0.0
         self.published = -1  # last step published; lockstep: world.step == published (waiting for goals)
@@ -254,6 +255,9 @@ class WorldNode(Node):
                 self.rejected += 1
                 self.get_logger().error(f"rejected {what}: {err}")
                 return
+            if agent_id in self.silent:
+                self.silent.discard(agent_id)
+                self.get_logger().info(f"drone {agent_id} is heard again (goal of step {msg.step}): waiting for it")
             self.goals.setdefault(msg.step, {})[agent_id] = goal
             self._maybe_advance()
         return handler
@@ -265,7 +269,9 @@ class WorldNode(Node):
 
     # ------------------------------------------------------------------ stepping
     def _goals_complete(self, k: int) -> bool:
-        return len(self.goals.get(k, {})) == len(self.ids)
+        """Every drone that is not silent has sent its goal of step k."""
+        got = self.goals.get(k, {})
+        return all(i in got for i in self.ids if i not in self.silent)
 
     def _ack_in(self, k: int) -> bool:
         return not self.need_recorder or k in self.acked
@@ -299,12 +305,15 @@ class WorldNode(Node):
         if waited < self.scenario.step_timeout:
             return
         k = self.published
-        missing = sorted(set(self.ids) - set(self.goals.get(k, {}))) if self.world.step == k else []
+        got = self.goals.get(k, {})
+        missing = sorted(i for i in self.ids if i not in got and i not in self.silent) if self.world.step == k else []
         recorder_late = not self._ack_in(k)
         self.timeouts += 1
+        self.silent.update(missing)
         self.get_logger().warning(
             f"step {k}: waited {waited:.1f} s; no goal from drones {missing}"
             f"{' and no recorder ack' if recorder_late else ''}: they keep their last goals"
+            f"{' and are not waited for until heard again' if missing else ''}"
         )
         if self.world.step == k:
             self._lap("agents")

@@ -248,6 +248,9 @@ class FlyingCamera:
             first two usable ones feed the circle rule. Unique, not containing ``agent_id``.
         camera_mounting: R_c (3x3 rotation), optical to body.
         seed: run seed (integer >= 0); the noise generator is ``default_rng([seed, agent_id])``.
+        start_step: first step this agent sees (0, or the step at which it (re)joins a run).
+        start_velocity: v_i(k-1) at that step [m/s, ENU] (default ``config.start_velocity``); a
+            rejoining agent passes its odometry velocity. The vertical component is dropped.
     """
 
     def __init__(
@@ -257,7 +260,12 @@ class FlyingCamera:
         neighbour_ids: Sequence[int],
         camera_mounting: FloatArray | Sequence[Sequence[float]],
         seed: int,
+        *,
+        start_step: int = 0,
+        start_velocity: FloatArray | Sequence[float] | None = None,
     ) -> None:
+        if isinstance(start_step, bool) or not isinstance(start_step, int | np.integer) or start_step < 0:
+            raise ValueError(f"start_step must be an integer >= 0, got {start_step!r}")
         if isinstance(agent_id, bool) or not isinstance(agent_id, int | np.integer) or agent_id < 0:
             raise ValueError(f"agent_id must be an integer >= 0, got {agent_id!r}")
         ids: list[int] = []
@@ -290,9 +298,12 @@ class FlyingCamera:
         self._lost = (
             LostTargetMemory(max_steps=config.lost_push_steps) if config.lost_strategy == "last_direction" else None
         )
-        self._step = 0
+        # an agent (re)joining a run in progress starts at the step it first sees, from its own velocity
+        self._step = int(start_step)
         self._phase = StepPhase.PREDICT
-        self._velocity = np.array(config.start_velocity, dtype=float)  # v_i(k-1)
+        velocity = config.start_velocity if start_velocity is None else as_vector3(start_velocity, "start_velocity")
+        self._velocity = np.array(velocity, dtype=float)  # v_i(k-1)
+        self._velocity[2] = 0.0
         self._predicted: FloatArray | None = None  # v'_i(k) of the step in progress
         self._consensus: FloatArray | None = None  # v_i(k) of the step in progress
         self._takeoff_heading: FloatArray | None = None
