@@ -103,3 +103,29 @@ def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, ros_env: 
           f"{min(s for s in goals[VICTIM] if s > gap[0])}; view ratio mean {summary['view_ratio_mean']:.3f} "
           f"min {summary['view_ratio_min']:.3f} over {summary['steps']} steps")
     assert summary["steps"] == STEPS
+
+
+def test_duplicate_agent_id_refuses_to_start(tmp_path: pathlib.Path, ros_env: dict[str, str]) -> None:
+    """A second process claiming drone 2 (already on the domain when the run starts): the world refuses."""
+    scenario = tmp_path / "rogue.yaml"
+    subprocess.run(["bash", "-c", f'source "{REPO_ROOT}/launch_scripts/env.sh" && python -m flycam_tools.cli '
+                    f'--scenario lt --camera projection --out "{scenario}"'], env=ros_env, check=True, timeout=60)
+    rogue = subprocess.Popen(
+        ["bash", str(REPO_ROOT / "launch_scripts" / "run_agent.sh"), "--id", "2", "--scenario", str(scenario),
+         "--log", str(tmp_path / "rogue.log")], env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        rogue_log = tmp_path / "rogue.log"
+        _wait_for(lambda: rogue_log.is_file() and "flying camera 2" in rogue_log.read_text(), 60, "the rogue agent")
+        out = tmp_path / "run"
+        result = subprocess.run(["bash", str(RUN_FORMATION), "--out", str(out), "--camera", "projection"],
+                                env=ros_env, capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
+        assert result.returncode == 1, result.stdout + result.stderr
+        assert "duplicate agent ids [2]" in (out / "logs" / "world.log").read_text()
+        assert "Traceback" not in result.stderr
+    finally:
+        rogue.send_signal(signal.SIGINT)
+        try:
+            rogue.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            rogue.kill()
+            rogue.wait()

@@ -157,6 +157,7 @@ class WorldNode(Node):
         self.step_started = 0.0
         self.timeouts = 0
         self.silent: set[int] = set()  # drones that missed step_timeout; not waited for until heard again
+        self.last_duplicate_check = 0.0
         self.rejected = 0
         self.started_wall = 0.0
         self.published = -1  # last step published; lockstep: world.step == published (waiting for goals)
@@ -222,6 +223,9 @@ class WorldNode(Node):
         missing = self._expected_ready() - self.ready
         if not self.world.render_pool_ready():
             missing.add("render workers")
+        if self._refuse_duplicates():
+            self.ready_timer.cancel()
+            return
         if not missing:
             self.ready_timer.cancel()
             self.running = True
@@ -236,6 +240,17 @@ class WorldNode(Node):
         elif time.monotonic() - self.wait_started > self.start_timeout:
             self.get_logger().error(f"not ready after {self.start_timeout:.0f} s: missing {sorted(missing)}")
             self._finish(1)
+
+    def _refuse_duplicates(self) -> bool:
+        """Two processes publishing one drone's goal (duplicate agent id): log it and end the run (exit 1)."""
+        duplicates = [i for i in self.ids if self.count_publishers(drone_topic(i, ros_io.GOAL)) > 1]
+        if not duplicates:
+            return False
+        self.get_logger().error(
+            f"duplicate agent ids {duplicates}: more than one process publishes "
+            f"{', '.join(drone_topic(i, ros_io.GOAL) for i in duplicates)}; stopping the run")
+        self._finish(1)
+        return True
 
     # ------------------------------------------------------------------ inputs
     def _goal_handler(self, agent_id: int) -> Callable[[Goal], None]:
@@ -298,8 +313,16 @@ class WorldNode(Node):
             self._next_step()
 
     def _check_step_timeout(self) -> None:
-        """Lockstep: a drone silent for step_timeout keeps its last goal; a late recorder is not waited for."""
-        if not (self.running and self.scenario.lockstep) or self.finished:
+        """Lockstep: a drone silent for step_timeout keeps its last goal; a late recorder is not waited for.
+        Also ends the run when a duplicate agent id shows up (checked once a second)."""
+        if not self.running or self.finished:
+            return
+        now = time.monotonic()
+        if now - self.last_duplicate_check > 1.0:
+            self.last_duplicate_check = now
+            if self._refuse_duplicates():
+                return
+        if not self.scenario.lockstep:
             return
         waited = time.monotonic() - self.step_started
         if waited < self.scenario.step_timeout:
