@@ -49,6 +49,9 @@ TARGETS = {6: 125.0, 12: 62.0}
 POLL_S = 0.02
 CPU_SAMPLE_S = 0.1
 RUN_TIMEOUT_S = 900.0
+#: seconds the launch script gets after the world's "run complete" (stopping the processes, the judge) before
+#: the benchmark interrupts it; a process that hangs in DDS shutdown is then killed by the script's trap
+STOP_GRACE_S = 60.0
 P95 = 0.95
 _CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 _MS_PER_S = 1000.0
@@ -84,6 +87,7 @@ class RunResult:
     load_average: float = math.nan
     cpu_ms_per_step: dict[str, float] = field(default_factory=dict)
     cores_used: float = math.nan
+    clean_exit: bool = False
     error: str = ""
 
 
@@ -147,7 +151,8 @@ def _follow(
 ) -> tuple[_Sample | None, _Sample | None, dict[int, str]] | None:
     """Watch a run until it exits: CPU of its processes when the world starts and when it completes.
 
-    None when the run did not end within RUN_TIMEOUT_S.
+    None when the world did not complete within RUN_TIMEOUT_S. A launch script still running
+    STOP_GRACE_S after the world completed is interrupted (SIGINT: its trap stops every child).
     """
     started: _Sample | None = None
     ended: _Sample | None = None
@@ -157,7 +162,11 @@ def _follow(
     deadline = time.monotonic() + RUN_TIMEOUT_S
     while proc.poll() is None:
         if time.monotonic() > deadline:
-            return None
+            if ended is None:
+                return None
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=30)
+            break
         text = log.read_text() if log.exists() else ""
         now = time.monotonic()
         if started is None and READY_RE.search(text):
@@ -171,6 +180,7 @@ def _follow(
             if COMPLETE_RE.search(text):
                 latest.update(_cpu_by_pid(list(roles)))
                 ended = (now, dict(latest))
+                deadline = now + STOP_GRACE_S
         time.sleep(POLL_S)
     return started, ended, roles
 
@@ -231,9 +241,11 @@ def run_once(n: int, steps: int, workers: str, out: pathlib.Path, *, extra: Sequ
             totals[role] = totals.get(role, 0.0) + cpu - started[1].get(pid, 0.0)
         result.cpu_ms_per_step = {role: _MS_PER_S * value / steps for role, value in sorted(totals.items())}
         result.cores_used = sum(totals.values()) / max(elapsed, 1e-9)
-    result.ok = proc.returncode == 0 and complete is not None
-    if not result.ok:
-        result.error = f"exit {proc.returncode}: {stderr.strip().splitlines()[-1:] if stderr.strip() else ''}"
+    result.ok = complete is not None  # the world's figures are in (the stop afterwards may still have failed)
+    result.clean_exit = proc.returncode == 0
+    if not result.clean_exit:
+        last = stderr.strip().splitlines()[-1] if stderr.strip() else ""
+        result.error = f"launch script exit {proc.returncode}: {last}"
     return result
 
 
@@ -280,6 +292,8 @@ def _report(results: Sequence[RunResult]) -> None:
         for r in runs:
             if not r.ok:
                 print(f"      failed run: {r.error}")
+            elif not r.clean_exit:
+                print(f"      run measured, but its processes did not stop cleanly: {r.error}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -319,6 +333,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         status = (f"{result.steps_per_s:.1f} steps/s, {result.real_time_factor:.2f}x real time, ready after "
                   f"{result.ready_s:.2f} s ({result.launch_to_ready_s:.2f} s from launch), load "
                   f"{result.load_average:.1f}" if result.ok else f"FAILED: {result.error}")
+        if result.ok and not result.clean_exit:
+            status += f" [stop failed: {result.error}]"
         print(f"[{index + 1}/{len(plan)}] N={n} workers={workers} ({result.render_workers}): {status}", flush=True)
         if not args.keep:
             shutil.rmtree(out, ignore_errors=True)
@@ -335,7 +351,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.json.write_text(json.dumps([asdict(r) for r in results], indent=2))
     if args.out is None and not args.keep:
         shutil.rmtree(base, ignore_errors=True)
-    return 0 if all(r.ok for r in results) else 1
+    return 0 if all(r.ok and r.clean_exit for r in results) else 1
 
 
 if __name__ == "__main__":

@@ -102,14 +102,16 @@ def _worker_main(conn: mpc.Connection, scene: VisualScene, camera: CameraModel) 
     """Entry point of a render worker process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        with tempfile.TemporaryDirectory(prefix="flycam_render_") as texture_dir:
-            client = p.connect(p.DIRECT)
-            try:
+        client = p.connect(p.DIRECT)
+        try:
+            # pybullet reads the texture file when it loads it: the directory can go at once, so a
+            # worker that is terminated or killed leaves nothing behind
+            with tempfile.TemporaryDirectory(prefix="flycam_render_") as texture_dir:
                 target_id, drone_ids = build_render_replica(client, scene, Path(texture_dir))
-                conn.send_bytes(_HEADER.pack(_READY, -1, os.getpid()))
-                _serve(conn, client, target_id, drone_ids, camera)
-            finally:
-                p.disconnect(physicsClientId=client)
+            conn.send_bytes(_HEADER.pack(_READY, -1, os.getpid()))
+            _serve(conn, client, target_id, drone_ids, camera)
+        finally:
+            p.disconnect(physicsClientId=client)
     except (EOFError, OSError):
         pass  # the owner is gone (or closed the pipe): nothing to report to
     except Exception:  # reported to the owner, which raises RenderPoolError
