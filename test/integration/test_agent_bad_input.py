@@ -128,3 +128,18 @@ def test_agent_rejects_bad_messages_and_keeps_working(tmp_path: pathlib.Path, ro
         assert line in text, f"{line!r} not in the agent log:\n{text}"
     assert "Traceback" not in text
     assert agent.returncode == 0, text
+
+
+@pytest.mark.parametrize(
+    ("namespace", "message"),
+    [("/fc9", "agent id 9 is outside 1..n_cameras=6"), ("/drone", "is not /fc<i> with i >= 1")],
+)
+def test_agent_with_a_bad_identity_exits_2(tmp_path: pathlib.Path, ros_env: dict[str, str], namespace: str,
+                                           message: str) -> None:
+    params = tmp_path / "scenario.yaml"
+    params.write_text(scenario_to_yaml(load_scenario("lt")))
+    result = subprocess.run(
+        [sys.executable, "-m", "flycam_agent.node", "--ros-args", "--params-file", str(params), "-r",
+         f"__ns:={namespace}"], env=ros_env, capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr

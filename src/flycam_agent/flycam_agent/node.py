@@ -70,9 +70,9 @@ class AgentNode(Node):
         self.scenario = ros_io.declare_scenario(self)
         self.config = agent_config(self.scenario)
         self.loss = message_loss(self.scenario, self.agent_id)
-        self.neighbour_ids = ring_neighbours(self.scenario.n_cameras, self.agent_id, self.scenario.neighbours)
         if self.agent_id > self.scenario.n_cameras:
             raise ValueError(f"agent id {self.agent_id} is outside 1..n_cameras={self.scenario.n_cameras}")
+        self.neighbour_ids = ring_neighbours(self.scenario.n_cameras, self.agent_id, self.scenario.neighbours)
         self.mounting: np.ndarray | None = None  # R_c, from camera/mounting
         self.camera: FlyingCamera | None = None  # built at the first step with all sensors (join)
         self.step = 0  # the step in progress
