@@ -154,9 +154,17 @@ class AgentNode(Node):
         self.rejected += 1
         self.get_logger().error(f"rejected {what}: {err}")
 
-    def _check_step(self, step: int, what: str) -> bool:
+    def _check_step(self, step: int, what: str, *, sensor: bool = True) -> bool:
         """True when ``step`` may be buffered; logs and counts stale or future messages."""
-        if self.camera is None:  # not joined yet: the first complete step will be the start
+        if self.camera is None:
+            # not joined yet: the first complete sensor step will be the start; shares are judged
+            # against the newest sensor step seen (the world publishes sensors before any share)
+            if sensor:
+                return True
+            newest = max((s for buffer in self.sensors.values() for s in buffer), default=0)
+            if step > newest + MAX_STEPS_AHEAD:
+                self._reject(what, InputError(f"step {step} is from the future (newest sensor step {newest})"))
+                return False
             return True
         if step < self.step:
             if self.scenario.lockstep:
@@ -272,7 +280,7 @@ class AgentNode(Node):
             if msg.kind not in self.shares:
                 self._reject(what, InputError(f"unknown kind {msg.kind}"))
                 return
-            if not self._check_step(msg.step, what):
+            if not self._check_step(msg.step, what, sensor=False):
                 return
             try:
                 velocity = ros_io.finite_vector(msg.velocity, what)
