@@ -79,6 +79,8 @@ MAX_AGENTS = 200
 SUBNET_THIRD_OCTETS = 250
 CMD_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 10.0
+POLL_S = 0.05
+SNAPLEN = 512  # bytes kept of a captured frame: headers and the first RTPS submessages
 SWITCH_READY = "delay switch ready"
 
 # Fast DDS discovery, as launch_scripts/fastdds_profile.xml: more initial announcements
@@ -317,12 +319,15 @@ class NetnsProcesses:
     procs: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
     logs: dict[str, pathlib.Path] = field(default_factory=dict)
 
-    def start(self, name: str, ns: str, argv: Sequence[str], env: Mapping[str, str], log: pathlib.Path) -> int:
-        """``ip netns exec NS ARGV`` with environment ``env``, output to ``log``; returns the PID."""
+    def start(self, name: str, ns: str | None, argv: Sequence[str], env: Mapping[str, str],
+              log: pathlib.Path) -> int:
+        """``ip netns exec NS ARGV`` (just ARGV when ns is None: the root namespace) with environment ``env``,
+        output to ``log``; returns the PID."""
         if name in self.procs:
             raise ValueError(f"a process named {name!r} runs already")
+        command = list(argv) if ns is None else _in_ns(ns, *argv)
         with log.open("wb") as stream:
-            proc = subprocess.Popen(_in_ns(ns, *argv), env=dict(env), stdout=stream, stderr=subprocess.STDOUT,
+            proc = subprocess.Popen(command, env=dict(env), stdout=stream, stderr=subprocess.STDOUT,
                                     start_new_session=True)
         self.procs[name], self.logs[name] = proc, log
         return proc.pid
@@ -349,6 +354,32 @@ class NetnsProcesses:
             del self.procs[name]
         return codes
 
+    def wait_for_line(self, name: str, text: str, timeout_s: float) -> None:
+        """Wait until the log of ``name`` holds ``text``; RuntimeError if it exits or times out first."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.logs[name].read_text(errors="replace"):
+                return
+            if self.procs[name].poll() is not None:
+                break
+            time.sleep(POLL_S)
+        raise RuntimeError(f"{name} did not log {text!r} within {timeout_s} s: "
+                           f"{self.logs[name].read_text(errors='replace')[-500:]}")
+
+    def start_capture(self, name: str, ns: str | None, iface: str, pcap: pathlib.Path, log: pathlib.Path) -> None:
+        """tcpdump on ``iface`` (first SNAPLEN bytes of every frame) into ``pcap``, waiting until it listens."""
+        self.start(name, ns, ["tcpdump", "-i", iface, "-n", "-U", "-s", str(SNAPLEN), "-w", str(pcap)],
+                   dict(os.environ), log)
+        self.wait_for_line(name, "listening on", CMD_TIMEOUT_S)
+
+    def stop_capture(self, name: str) -> int:
+        """Stop a capture; returns the count tcpdump reports ("N packets captured")."""
+        self.stop([name])
+        match = re.search(r"(\d+) packets? captured", self.logs[name].read_text(errors="replace"))
+        if match is None:
+            raise RuntimeError(f"{name}: tcpdump reported no capture count")
+        return int(match.group(1))
+
     def tail(self, chars: int = 1500) -> str:
         return "\n".join(f"--- {name}\n{path.read_text(errors='replace')[-chars:]}" for name, path in self.logs.items())
 
@@ -363,15 +394,17 @@ def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
 
 @dataclass(frozen=True)
 class Frame:
-    """One IPv4 frame: source and destination address, the UDP payload (b"" if none or not a first fragment)."""
+    """One IPv4 frame: source and destination address, the UDP payload (b"" if none or not a first fragment)
+    and the frame's captured bytes."""
 
     src: str
     dst: str
     udp_payload: bytes
+    raw: bytes
 
 
-def read_pcap_frames(path: pathlib.Path) -> tuple[int, list[Frame]]:
-    """(number of records, IPv4 frames) of a classic Ethernet pcap file written by tcpdump -w."""
+def read_pcap_frames(path: pathlib.Path) -> tuple[int, list[Frame], list[bytes]]:
+    """(number of records, IPv4 frames, non-IPv4 frames) of a classic Ethernet pcap file written by tcpdump -w."""
     data = path.read_bytes()
     if len(data) < PCAP_HEADER or data[:4] not in PCAP_MAGICS:
         raise ValueError(f"{path}: not a classic pcap file ({len(data)} bytes, magic {data[:4]!r})")
@@ -379,7 +412,9 @@ def read_pcap_frames(path: pathlib.Path) -> tuple[int, list[Frame]]:
     linktype = struct.unpack_from(f"{order}I", data, 20)[0] & 0x0FFFFFFF
     if linktype != LINKTYPE_ETHERNET:
         raise ValueError(f"{path}: link type {linktype}, expected Ethernet ({LINKTYPE_ETHERNET})")
-    frames, records, offset = [], 0, PCAP_HEADER
+    frames: list[Frame] = []
+    others: list[bytes] = []
+    records, offset = 0, PCAP_HEADER
     while offset + PCAP_RECORD_HEADER <= len(data):
         captured = struct.unpack_from(f"{order}I", data, offset + 8)[0]
         frame = data[offset + PCAP_RECORD_HEADER: offset + PCAP_RECORD_HEADER + captured]
@@ -388,7 +423,9 @@ def read_pcap_frames(path: pathlib.Path) -> tuple[int, list[Frame]]:
         parsed = _parse_ipv4(frame)
         if parsed is not None:
             frames.append(parsed)
-    return records, frames
+        else:
+            others.append(frame)
+    return records, frames, others
 
 
 def _parse_ipv4(frame: bytes) -> Frame | None:
@@ -402,7 +439,7 @@ def _parse_ipv4(frame: bytes) -> Frame | None:
     payload = b""
     if frame[ip + 9] == IPPROTO_UDP and first_fragment:
         payload = frame[ip + header + UDP_HEADER:]
-    return Frame(src, dst, payload)
+    return Frame(src, dst, payload, frame)
 
 
 @dataclass(frozen=True)
@@ -513,8 +550,8 @@ def run_switch(ports: Mapping[str, float], *, loss: float, seed: int, stats_path
         while True:
             timeout = max(0.0, queue[0][0] - time.monotonic()) if queue else None
             for key, _ in selector.select(timeout):
-                port, sock = key.data, key.fileobj
-                assert isinstance(sock, socket.socket)
+                port = key.data
+                sock = sockets[port]
                 while True:
                     try:
                         data, address = sock.recvfrom(MAX_FRAME)
