@@ -328,7 +328,7 @@ class NetnsProcesses:
         command = list(argv) if ns is None else _in_ns(ns, *argv)
         with log.open("wb") as stream:
             proc = subprocess.Popen(command, env=dict(env), stdout=stream, stderr=subprocess.STDOUT,
-                                    start_new_session=True)
+                                    start_new_session=True, preexec_fn=_default_sigint)
         self.procs[name], self.logs[name] = proc, log
         return proc.pid
 
@@ -382,6 +382,12 @@ class NetnsProcesses:
 
     def tail(self, chars: int = 1500) -> str:
         return "\n".join(f"--- {name}\n{path.read_text(errors='replace')[-chars:]}" for name, path in self.logs.items())
+
+
+def _default_sigint() -> None:
+    # a shell without job control starts background commands with SIGINT ignored, and an ignored
+    # signal stays ignored across exec: give the child the default, so that stop() can use SIGINT
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
