@@ -50,7 +50,7 @@ POLL_S = 0.02
 CPU_SAMPLE_S = 0.1
 RUN_TIMEOUT_S = 900.0
 #: seconds the launch script gets after the world's "run complete" (stopping the processes, the judge) before
-#: the benchmark interrupts it; a process that hangs in DDS shutdown is then killed by the script's trap
+#: the benchmark stops it; a process that hangs in DDS shutdown is then killed by the script's trap
 STOP_GRACE_S = 60.0
 P95 = 0.95
 _CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -152,7 +152,8 @@ def _follow(
     """Watch a run until it exits: CPU of its processes when the world starts and when it completes.
 
     None when the world did not complete within RUN_TIMEOUT_S. A launch script still running
-    STOP_GRACE_S after the world completed is interrupted (SIGINT: its trap stops every child).
+    STOP_GRACE_S after the world completed is stopped with SIGTERM (its trap stops every child;
+    SIGINT would be ignored by a script started from a background job).
     """
     started: _Sample | None = None
     ended: _Sample | None = None
@@ -164,7 +165,7 @@ def _follow(
         if time.monotonic() > deadline:
             if ended is None:
                 return None
-            proc.send_signal(signal.SIGINT)
+            proc.send_signal(signal.SIGTERM)
             proc.wait(timeout=30)
             break
         text = log.read_text() if log.exists() else ""
@@ -203,8 +204,8 @@ def run_once(n: int, steps: int, workers: str, out: pathlib.Path, *, extra: Sequ
         try:
             sampled = _follow(proc, log)
         finally:
-            if proc.poll() is None:  # timeout or Ctrl-C: the launch script stops its children in its trap
-                proc.send_signal(signal.SIGINT)
+            if proc.poll() is None:  # timeout or Ctrl-C: the launch script stops its children in its TERM trap
+                proc.send_signal(signal.SIGTERM)
                 proc.wait(timeout=30)
         errors.seek(0)
         stderr = errors.read()
@@ -318,6 +319,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
         print("bench_distributed: source launch_scripts/env.sh first (DDS must stay on this machine)", file=sys.stderr)
         return 2
+    # SIGTERM ends the benchmark like Ctrl-C: the run in progress is stopped through its launch script
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     base = args.out or pathlib.Path(tempfile.mkdtemp(prefix="flycam_bench_"))
     base.mkdir(parents=True, exist_ok=True)
     plan: list[tuple[int, int, str]]
