@@ -1,10 +1,13 @@
-"""Rendering alone, without DDS: time per image in the world process and per step through a RenderPool.
+"""Rendering without DDS: per image, per step through a RenderPool, and a whole world step.
 
 The cameras are those of a real run: an N-drone world flying LT on its start velocity (the goals
 of :mod:`flycam_world.core.bench`), so the views, the ground coverage and the drones in view are
 the ones the distributed system renders. Per configuration it prints the median and the best
-(minimum) wall time per step of rendering the N images, and for the pool the images per second.
-On a shared machine the best is the figure of an idle machine, the median that of the moment.
+(minimum) wall time per step of rendering the N images, the images per second, and the median
+and best time of a whole world step as the world node runs it (``World.apply``, which hands the
+next step to the pool, then every image of the step): the world's own step rate without any
+agent. On a shared machine the best is the figure of an idle machine, the median that of the
+moment.
 
     source launch_scripts/env.sh
     python benchmarks/bench_render.py --n 6 12 --workers 0 1 2 3 --steps 40
@@ -23,7 +26,7 @@ from flycam_world.core.cameras import render_rgb
 from flycam_world.core.scene import DroneGoal, World, WorldConfig
 from flycam_world.render_pool import RenderPool
 
-__all__ = ["main", "time_rendering"]
+__all__ = ["main", "time_rendering", "time_world_steps"]
 
 DEFAULT_CAMERAS = (6, 12)
 DEFAULT_WORKERS = (0, 1, 2, 3)
@@ -63,6 +66,30 @@ def time_rendering(n: int, workers: int, steps: int) -> list[float]:
     return times
 
 
+def time_world_steps(n: int, workers: int, steps: int) -> list[float]:
+    """Seconds per world step: fly the goals (the pool starts on the next images), then take every image."""
+    config = WorldConfig(n_cameras=n, steps=steps)
+    velocity = np.array([config.start_speed, 0.0, 0.0])
+    times = []
+    with World(config, render_workers=workers) as world:
+        while not world.render_pool_ready():
+            time.sleep(0.01)
+        for _ in world.images_as_ready():
+            pass
+        for _ in range(steps):
+            start = time.perf_counter()
+            goals = {
+                i: DroneGoal(position=seen.odometry.position + velocity * config.control_period,
+                             velocity=velocity, heading=world.goal(i).heading)
+                for i, seen in world.sense(images=False).agents.items()
+            }
+            world.apply(goals)
+            for _ in world.images_as_ready():
+                pass
+            times.append(time.perf_counter() - start)
+    return times
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point (see the module docstring)."""
     parser = argparse.ArgumentParser(prog="bench_render.py", description=__doc__.split("\n\n")[0])
@@ -72,13 +99,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.steps < 1 or any(w < 0 for w in args.workers):
         parser.error("--steps must be >= 1 and --workers >= 0")
-    print("N   workers  ms/step median  ms/step best  ms/image (best)  images/s (best)")
+    print("N   workers  render ms/step median / best  ms/image (best)  images/s (best)  world step ms median / best")
     for n in args.n:
         for workers in args.workers:
             times = time_rendering(n, workers, args.steps)
+            world = time_world_steps(n, workers, args.steps)
             best = min(times)
-            print(f"{n:<3} {workers:<8} {_MS_PER_S * statistics.median(times):<15.2f} {_MS_PER_S * best:<13.2f} "
-                  f"{_MS_PER_S * best / n:<16.2f} {n / best:.0f}", flush=True)
+            print(f"{n:<3} {workers:<8} {_MS_PER_S * statistics.median(times):6.2f} / {_MS_PER_S * best:<21.2f} "
+                  f"{_MS_PER_S * best / n:<16.2f} {n / best:<16.0f} "
+                  f"{_MS_PER_S * statistics.median(world):6.2f} / {_MS_PER_S * min(world):.2f}", flush=True)
     return 0
 
 

@@ -746,7 +746,7 @@ class World:
         )
 
     def _submit_render(self, *, eager: bool = False) -> None:
-        """With a pool: hand the current step's target position and camera poses to the workers.
+        """With a pool: hand the current step's scene pose and camera poses to the workers.
 
         ``eager`` (at construction and after :meth:`apply`): not once the run is over, since
         nobody senses the last step of a finished run.
