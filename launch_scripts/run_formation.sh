@@ -28,6 +28,7 @@ out=""
 mode=""
 world_impl="pybullet"
 start_timeout=120.0
+STOP_GRACE_S=15
 while [ $# -gt 0 ]; do
   case "$1" in
     --scenario|--trajectory|--n|--seed|--camera|--heading|--set)
@@ -67,7 +68,7 @@ cleanup() {
   local status=$?
   trap - EXIT INT TERM
   for idx in "${!pids[@]}"; do
-    kill -INT "${pids[$idx]}" 2>/dev/null || true
+    kill -TERM "${pids[$idx]}" 2>/dev/null || true
   done
   local deadline=$((SECONDS + 10))
   for idx in "${!pids[@]}"; do
@@ -111,15 +112,24 @@ fi
 
 # Stop recorder and agents (the recorder closes the bag on SIGINT), then judge the bag.
 for idx in "${!pids[@]}"; do
-  [ "${pids[$idx]}" = "$world_pid" ] || kill -INT "${pids[$idx]}" 2>/dev/null || true
+  [ "${pids[$idx]}" = "$world_pid" ] || kill -TERM "${pids[$idx]}" 2>/dev/null || true
 done
 failed=0
 for idx in "${!pids[@]}"; do
   [ "${pids[$idx]}" = "$world_pid" ] && continue
+  # Fast DDS sometimes hangs in participant destruction at exit (measured: 3 of ~60 runs, after
+  # the bag is closed): give each process STOP_GRACE_S, then SIGKILL it.
+  deadline=$((SECONDS + STOP_GRACE_S))
+  while kill -0 "${pids[$idx]}" 2>/dev/null && [ $SECONDS -lt $deadline ]; do sleep 0.1; done
+  if kill -0 "${pids[$idx]}" 2>/dev/null; then
+    echo "run_formation: ${names[$idx]} (pid ${pids[$idx]}) hung at exit after ${STOP_GRACE_S} s: killed" >&2
+    kill -KILL "${pids[$idx]}" 2>/dev/null || true
+  fi
   set +e
   wait "${pids[$idx]}"
   rc=$?
   set -e
+  [ "$rc" -eq 137 ] && grep -q "bag closed" "$out/logs/${names[$idx]}.log" 2>/dev/null && rc=0
   if [ "$rc" -ne 0 ] && [ "$rc" -ne 130 ]; then
     echo "run_formation: ${names[$idx]} exited with status $rc; see $out/logs/${names[$idx]}.log" >&2
     # a flying camera that died is a fault the formation tolerates (the run went on without it);
