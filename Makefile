@@ -6,7 +6,7 @@ SHELL := /bin/bash
 RUN_ARGS ?=
 TEST_ARGS ?=
 
-.PHONY: all setup run test lint colcon clean help figures
+.PHONY: setup run test lint clean help figures
 
 help:
 	@echo "make run   - a formation run (N=6, LT, lockstep, rendered): bag + judge report under runs/"
