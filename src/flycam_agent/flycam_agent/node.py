@@ -171,6 +171,17 @@ class AgentNode(Node):
                 self._reject(what, InputError(f"stale step {step}, working on step {self.step}"))
             return False
         if step > self.step + MAX_STEPS_AHEAD:
+            if sensor:
+                # the world owns time: its sensors far ahead mean this agent fell behind (e.g. it was
+                # restarted and missed shares while it was matched): join again at the world's step
+                self.get_logger().warning(f"behind the world (sensors of step {step}, working on step "
+                                          f"{self.step}): joining again")
+                self.camera = None
+                self.predicted_result = None
+                self.consensus_velocity = None
+                for buffer in self.sensors.values():
+                    buffer.clear()
+                return True
             self._reject(what, InputError(f"step {step} is from the future (working on step {self.step})"))
             return False
         return True

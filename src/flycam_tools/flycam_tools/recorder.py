@@ -45,6 +45,7 @@ from flycam_tools.errors import FlycamError
 __all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
 
 CDR_HEADER = 4  # encapsulation bytes before the message
+SILENCE_FACTOR = 2.0  # x share_timeout: when the recorder stops waiting for a drone's messages
 AGENT_SUFFIXES = (ros_io.PREDICTED, ros_io.CONSENSUS, ros_io.DETECTION, ros_io.GOAL)  # what an agent publishes
 STAMP = struct.Struct("<iI")  # builtin_interfaces/Time (sec int32, nanosec uint32), CDR little endian
 
@@ -105,7 +106,7 @@ class RecorderNode(Node):
             self.writer.add_topic(topic.name, topic.msgtype)
         self.writer.add_topic(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck))  # its own acks, written as sent
         self.pending: dict[int, dict[str, bytes]] = {}
-        self.last_arrival = time.monotonic()
+        self.bucket_started: dict[int, float] = {}  # wall time of each pending step's first message
         # drones whose agent messages stopped (killed agent): a step is complete without them
         self.silent: set[int] = set()
         self.agent_topics = {i: {ros_io.drone_topic(i, suffix) for suffix in AGENT_SUFFIXES}
@@ -139,7 +140,6 @@ class RecorderNode(Node):
     def _handler(self, topic: RecordedTopic) -> Callable[[bytes], None]:
         def handler(data: bytes) -> None:
             self.counts[topic.name] += 1
-            self.last_arrival = time.monotonic()
             stamp = stamp_ns_of_cdr(data)
             if not topic.per_step:
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
@@ -152,6 +152,8 @@ class RecorderNode(Node):
             for i in [i for i in self.silent if topic.name in self.agent_topics[i]]:
                 self.silent.discard(i)
                 self.get_logger().info(f"drone {i} is heard again ({topic.name} of step {step})")
+            if step not in self.pending:
+                self.bucket_started[step] = time.monotonic()
             bucket = self.pending.setdefault(step, {})
             if topic.name in bucket:
                 self.get_logger().warning(f"{topic.name}: second message of step {step}; keeping both")
@@ -169,10 +171,13 @@ class RecorderNode(Node):
             self._write_step(self.next_step)
 
     def _check_silence(self) -> None:
-        """A drone whose agent messages are late by share_timeout, while everything else of the step is in,
-        is silent (its agent died): the step is complete without it."""
+        """A drone whose agent messages are missing 2 x share_timeout after the step's first message,
+        while everything else of the step is in, is silent (its agent died): the step is complete
+        without it. (Twice share_timeout: that long the dead agent's neighbours wait before they send
+        theirs. Timed per step, so the next step's messages do not postpone it.)"""
         bucket = self.pending.get(self.next_step)
-        if not bucket or time.monotonic() - self.last_arrival < self.scenario.share_timeout:
+        started = self.bucket_started.get(self.next_step)
+        if not bucket or started is None or time.monotonic() - started < SILENCE_FACTOR * self.scenario.share_timeout:
             return
         missing = {t.name for t in self.per_step} - set(bucket)
         late = {i for i, topics in self.agent_topics.items() if missing & topics and i not in self.silent}
@@ -180,11 +185,12 @@ class RecorderNode(Node):
             return  # nothing new, or a world message is missing: that is the world's to time out
         self.silent.update(late)
         self.get_logger().warning(f"step {self.next_step}: nothing from drones {sorted(late)} for "
-                                  f"{self.scenario.share_timeout:.1f} s: recording without them")
+                                  f"{SILENCE_FACTOR * self.scenario.share_timeout:.1f} s: recording without them")
         self._flush_complete()
 
     def _write_step(self, step: int) -> None:
         bucket = self.pending.pop(step, {})
+        self.bucket_started.pop(step, None)
         stamp = step * self.period_ns
         for topic in self.per_step:
             data = bucket.get(topic.name)

@@ -157,7 +157,6 @@ class WorldNode(Node):
         self.step_started = 0.0
         self.timeouts = 0
         self.silent: set[int] = set()  # drones that missed step_timeout; not waited for until heard again
-        self.last_duplicate_check = 0.0
         self.rejected = 0
         self.started_wall = 0.0
         self.published = -1  # last step published; lockstep: world.step == published (waiting for goals)
@@ -242,13 +241,13 @@ class WorldNode(Node):
             self._finish(1)
 
     def _refuse_duplicates(self) -> bool:
-        """Two processes publishing one drone's goal (duplicate agent id): log it and end the run (exit 1)."""
+        """Two processes publishing one drone's goal (duplicate agent id) at start: log it and exit 1."""
         duplicates = [i for i in self.ids if self.count_publishers(drone_topic(i, ros_io.GOAL)) > 1]
         if not duplicates:
             return False
         self.get_logger().error(
             f"duplicate agent ids {duplicates}: more than one process publishes "
-            f"{', '.join(drone_topic(i, ros_io.GOAL) for i in duplicates)}; stopping the run")
+            f"{', '.join(drone_topic(i, ros_io.GOAL) for i in duplicates)}; refusing to start")
         self._finish(1)
         return True
 
@@ -314,15 +313,10 @@ class WorldNode(Node):
 
     def _check_step_timeout(self) -> None:
         """Lockstep: a drone silent for step_timeout keeps its last goal; a late recorder is not waited for.
-        Also ends the run when a duplicate agent id shows up (checked once a second)."""
-        if not self.running or self.finished:
-            return
-        now = time.monotonic()
-        if now - self.last_duplicate_check > 1.0:
-            self.last_duplicate_check = now
-            if self._refuse_duplicates():
-                return
-        if not self.scenario.lockstep:
+
+        Duplicate agent ids are checked at start only: the endpoints of a killed agent stay in the DDS
+        graph for its lease duration, so mid-run a restarted agent would look like a duplicate."""
+        if not (self.running and self.scenario.lockstep) or self.finished:
             return
         waited = time.monotonic() - self.step_started
         if waited < self.scenario.step_timeout:
