@@ -320,25 +320,6 @@ def message_loss(scenario: Scenario, agent_id: int) -> MessageLoss:
 
 
 def agent_config(scenario: Scenario) -> AgentConfig:
-    """The agent's share of a scenario."""
-    return AgentConfig(
-        alpha=scenario.alpha,
-        tau_a=scenario.tau_a,
-        epsilon=scenario.epsilon,
-        sigma_m=scenario.sigma_m,
-        noise_pn=scenario.noise_pn,
-        miss_pm=scenario.miss_pm,
-        image_size=scenario.image_size,
-        heading_mode=scenario.heading_mode,
-        control_period=scenario.control_period,
-        start_velocity=(scenario.start_speed, 0.0, 0.0),
-        hold_altitude=scenario.hold_altitude,
-        gain_schedule=scenario.gain_schedule,
-        gain_alpha_max=scenario.gain_alpha_max,
-        gain_drift_steps=scenario.gain_drift_steps,
-        lost_strategy=scenario.lost_strategy,
-        lost_push_steps=scenario.lost_push_steps,
-        blackout_start=scenario.blackout_start,
-        blackout_steps=scenario.blackout_steps,
-        blackout_agents=scenario.blackout_agents,
-    )
+    """The agent's share of a scenario: every AgentConfig field of the same name, plus the start velocity."""
+    shared = {f.name: getattr(scenario, f.name) for f in dataclasses.fields(AgentConfig) if hasattr(scenario, f.name)}
+    return AgentConfig(**shared, start_velocity=(scenario.start_speed, 0.0, 0.0))
