@@ -4,7 +4,7 @@
 # Usage: launch_scripts/run_formation.sh [options]
 #   --scenario FILE|lt|st|t1|t2   scenario params YAML or preset (default lt)
 #   --trajectory LT|ST|T1|T2|FILE --n N --seed S --camera rendered|projection
-#   --heading goal|velocity|hold  --set name=value (repeatable)
+#   --heading goal|velocity|hold  --mount locked|follow|rigid  --set name=value (repeatable)
 #   --lockstep | --free-running   world waits for every goal and the recorder (default) or runs at 25 Hz
 #   --world pybullet|kinematic    which world implementation (default pybullet)
 #   --out DIR                     output directory (default runs/<date-time>)
@@ -31,7 +31,7 @@ start_timeout=120.0
 STOP_GRACE_S=15
 while [ $# -gt 0 ]; do
   case "$1" in
-    --scenario|--trajectory|--n|--seed|--camera|--heading|--set)
+    --scenario|--trajectory|--n|--seed|--camera|--heading|--mount|--set)
       [ $# -ge 2 ] || die "$1 needs a value"; scenario_args+=("$1" "$2"); shift 2 ;;
     --out) [ $# -ge 2 ] || die "--out needs a value"; out="$2"; shift 2 ;;
     --lockstep) mode="true"; shift ;;

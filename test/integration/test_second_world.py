@@ -49,14 +49,17 @@ def kinematic_loop(scenario: Scenario) -> dict[str, np.ndarray]:
         predicted, status, uv = {}, [], []
         for i in ids:
             attitude = seen[i].odometry.orientation
+            mounting = seen[i].camera_mounting
             if seen[i].image is not None:
-                result = agents[i].predict(k, attitude_xyzw=attitude, image=seen[i].image)
+                result = agents[i].predict(k, attitude_xyzw=attitude, image=seen[i].image, camera_mounting=mounting)
             else:
                 projection = seen[i].projection
                 assert projection is not None
-                detection = (TargetDetection.from_projection(projection.u, projection.v, image_size=config.image_size)
-                             if projection.in_image else TargetDetection.not_detected())
-                result = agents[i].predict(k, attitude_xyzw=attitude, detection=detection)
+                detection = (TargetDetection.from_projection(projection.u, projection.v,
+                                                             pixel_count=projection.pixel_count,
+                                                             image_size=config.image_size)
+                             if projection.detected else TargetDetection.not_detected())
+                result = agents[i].predict(k, attitude_xyzw=attitude, detection=detection, camera_mounting=mounting)
             predicted[i] = result.predicted_velocity
             status.append(int(result.status))
             uv.append((result.u, result.v))

@@ -12,14 +12,13 @@ import pytest
 from flycam_agent.core.detection import detect_target, red_mask
 from flycam_agent.geometry import look_at_optical, quat_to_matrix, rot_z, yaw_of
 from flycam_agent.scenario import Scenario
+from flycam_world.core.silhouette import cube_corners, ideal_detection
 from flycam_world.kinematic import (
     KinematicConfig,
     KinematicGoal,
     KinematicWorld,
-    cube_corners,
     formation_positions,
     kinematic_config,
-    project_centre,
     render_view,
     takeoff_yaw,
 )
@@ -60,7 +59,10 @@ def test_start_state_eq11_and_target_on_every_optical_axis(n: int) -> None:
     for i in gt.agent_ids:
         seen = obs.agents[i]
         assert seen.projection is not None and seen.image is None
-        assert seen.projection.in_image and abs(seen.projection.u) < 1e-9 and abs(seen.projection.v) < 1e-9
+        # the optical axis passes through the cube's centre; the silhouette's pixel centroid is within
+        # 0.1 px of it (perspective: the nearer top face looks bigger), as in a rendered image
+        assert seen.projection.detected and seen.projection.pixel_count > 50
+        assert abs(seen.projection.u) < 0.1 and abs(seen.projection.v) < 0.1
         np.testing.assert_allclose(seen.odometry.position, 0.0, atol=0)
         rotation = quat_to_matrix(seen.odometry.orientation)
         np.testing.assert_allclose(rotation[:, 2], [0.0, 0.0, 1.0], atol=1e-15)  # level
@@ -157,8 +159,8 @@ def test_target_behind_or_too_close_is_not_drawn() -> None:
     eye = np.array([0.0, 0.0, 10.0])
     up = look_at_optical(eye, np.array([0.0, 0.0, 20.0]), up=np.array([1.0, 0.0, 0.0]))
     assert not red_mask(render_view(eye, up, FOCAL, 100, np.array([0.0, 0.0, 0.5]), 1.0)).any()
-    projection = project_centre(np.array([0.0, 0.0, 0.5]), eye, up, FOCAL, 100)
-    assert not projection.in_front and not projection.in_image and math.isnan(projection.u)
+    projection = ideal_detection(np.array([0.0, 0.0, 0.5]), 1.0, eye, up, FOCAL, 100)
+    assert not projection.detected and projection.pixel_count == 0 and math.isnan(projection.u)
     inside = np.array([0.0, 0.0, 0.6])  # camera inside the cube: some corners behind it
     down = look_at_optical(inside, np.array([0.1, 0.0, 0.0]))
     assert not red_mask(render_view(inside, down, FOCAL, 100, np.array([0.0, 0.0, 0.5]), 1.0)).any()

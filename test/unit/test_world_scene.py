@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from flycam_agent.geometry import quat_to_matrix, yaw_of
+from flycam_agent.geometry import project_points, quat_to_matrix, yaw_of
 from flycam_world.core.scene import DroneGoal, World, WorldConfig, formation_positions
 from flycam_world.core.sensors import SensorNoise, proximity_readings
 
@@ -32,7 +32,8 @@ def test_takeoff_yaw_target_faces_the_centre() -> None:
             towards_centre = -gt.drone_positions[idx, :2] / np.linalg.norm(gt.drone_positions[idx, :2])
             np.testing.assert_allclose(rotation[:2, 0], towards_centre, atol=1e-12)
             projection = world.sense().agents[i].projection
-            assert projection is not None and abs(projection.u) < 1e-9 and abs(projection.v) < 1e-9
+            # the ideal detector's centroid is within 0.1 px of the optical axis (perspective of the cube)
+            assert projection is not None and abs(projection.u) < 0.1 and abs(projection.v) < 0.1
 
 
 def test_formation_positions_eq11() -> None:
@@ -62,10 +63,14 @@ def test_world_start_state(n: int) -> None:
             np.testing.assert_allclose(rotation[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
             np.testing.assert_allclose(rotation[:2, 0], [1.0, 0.0], atol=1e-12)
             agent = obs.agents[i]
-            # R_c points the optical axis at the target: projection (0, 0) at k = 0
+            # R_c points the optical axis at the target: the target centre projects to (0, 0) at k = 0 and
+            # the ideal detector's silhouette centroid is within 0.1 px of it
             assert agent.projection is not None and agent.image is None
-            assert agent.projection.in_image
-            assert abs(agent.projection.u) < 1e-9 and abs(agent.projection.v) < 1e-9
+            assert agent.projection.detected
+            assert abs(agent.projection.u) < 0.1 and abs(agent.projection.v) < 0.1
+            centre, _ = project_points(gt.target_position, gt.drone_positions[idx], gt.camera_rotations[idx],
+                                       gt.focal_length_px)
+            np.testing.assert_allclose(centre[0], [0.0, 0.0], atol=1e-9)
             np.testing.assert_allclose(rotation @ agent.camera_mounting, gt.camera_rotations[idx], atol=1e-12)
             np.testing.assert_allclose(
                 quat_to_matrix(gt.camera_orientations[idx]), gt.camera_rotations[idx], atol=1e-12

@@ -6,7 +6,10 @@ Start one per drone, identity from the namespace::
                     -p use_sim_time:=true
 
 Subscribes only to its own sensors (image or projection, camera info, camera mounting, odometry,
-neighbour readings), to its ring neighbours' velocity shares and to /clock. Publishes its
+neighbour readings), to its ring neighbours' velocity shares and to /clock. The camera mounting
+(base_link -> camera_optical) comes once for a rigid camera and every step for a stabilised one
+(``camera_mount`` locked or follow, a gimbal's report); the image axes of Eq. 2-4 are those of the
+odometry attitude times that mounting, never ground truth. Publishes its
 predicted velocity v'_i(k), its consensus velocity v_i(k), its detection and its goal, each with
 agent id and step. The three rounds of a step (docs/INTERFACES.md) advance as soon as their inputs
 are in; nothing waits on time in lockstep mode. In free-running mode (``lockstep: false``) a round
@@ -36,7 +39,7 @@ from flycam_agent.core.formation import ring_neighbours
 from flycam_agent.core.noise import DetectionStatus
 from flycam_agent.geometry import quat_to_matrix
 from flycam_agent.ros_io import InputError, drone_topic
-from flycam_agent.scenario import agent_config, message_loss
+from flycam_agent.scenario import STABILISED_MOUNTS, agent_config, message_loss
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare
 
 __all__ = ["AgentNode", "image_to_array", "main"]
@@ -73,12 +76,15 @@ class AgentNode(Node):
         if self.agent_id > self.scenario.n_cameras:
             raise ValueError(f"agent id {self.agent_id} is outside 1..n_cameras={self.scenario.n_cameras}")
         self.neighbour_ids = ring_neighbours(self.scenario.n_cameras, self.agent_id, self.scenario.neighbours)
-        self.mounting: np.ndarray | None = None  # R_c, from camera/mounting
+        self.mounting: np.ndarray | None = None  # R_c, from camera/mounting (rigid mount: once)
+        # a stabilised mount reports R_bc(k) every step: one more per-step sensor
+        self.stabilised = self.scenario.camera_mount in STABILISED_MOUNTS
+        self.sensor_kinds: tuple[str, ...] = ("image", "odom", "neighbours") + (("mount",) if self.stabilised else ())
         self.camera: FlyingCamera | None = None  # built at the first step with all sensors (join)
         self.step = 0  # the step in progress
         self.predicted_result: PredictResult | None = None
         self.consensus_velocity: np.ndarray | None = None
-        self.sensors: dict[str, dict[int, Any]] = {"image": {}, "odom": {}, "neighbours": {}}
+        self.sensors: dict[str, dict[int, Any]] = {kind: {} for kind in self.sensor_kinds}
         # shares[kind][step][j]: v_j, or None when fault injection lost it (counts as not received)
         self.shares: dict[int, dict[int, dict[int, np.ndarray | None]]] = {
             VelocityShare.PREDICTED: {}, VelocityShare.CONSENSUS: {},
@@ -117,9 +123,9 @@ class AgentNode(Node):
     # ------------------------------------------------------------------ readiness
     def _missing_for_ready(self) -> list[str]:
         """What the ready handshake still waits for (empty when ready)."""
-        missing = [] if self.mounting is not None else ["camera mounting"]
+        missing = [] if self.mounting is not None or self.stabilised else ["camera mounting"]
         own_inputs = [ros_io.IMAGE if self.scenario.camera_mode == "rendered" else ros_io.PROJECTION,
-                      ros_io.ODOM, ros_io.NEIGHBOURS]
+                      ros_io.ODOM, ros_io.NEIGHBOURS] + ([ros_io.MOUNTING] if self.stabilised else [])
         namespace = self.get_namespace()
         missing += [f"publisher of {namespace}/{t}" for t in own_inputs
                     if self.count_publishers(f"{namespace}/{t}") < 1]
@@ -187,27 +193,40 @@ class AgentNode(Node):
         return True
 
     def _on_mounting(self, msg: TransformStamped) -> None:
-        if self.mounting is not None:
+        if self.stabilised:
+            step = ros_io.step_of_stamp(msg.header.stamp, self.config.control_period)
+            what = f"camera mounting of step {step}"
+            if not self._check_step(step, what):
+                return
+        elif self.mounting is not None:
             return
+        else:
+            what = "camera mounting"
         try:
-            q = ros_io.finite_vector(msg.transform.rotation, "camera mounting", "xyzw")
-            self.mounting = quat_to_matrix(q)
+            q = ros_io.finite_vector(msg.transform.rotation, what, "xyzw")
+            mounting = quat_to_matrix(q)
         except ValueError as err:
-            self._reject("camera mounting", err)
+            self._reject(what, err)
             return
+        if self.stabilised:
+            self._buffer("mount", step, mounting)
+            return
+        self.mounting = mounting
         self._advance()
 
     def _join(self) -> bool:
         """Build the agent core at the first step with every sensor: step 0, or later for an agent
         (re)started in a run in progress (it then starts from its odometry velocity)."""
-        if self.mounting is None:
+        if self.mounting is None and not self.stabilised:
             return False
-        complete = set(self.sensors["image"]) & set(self.sensors["odom"]) & set(self.sensors["neighbours"])
+        complete = set.intersection(*(set(self.sensors[kind]) for kind in self.sensor_kinds))
         if not complete:
             return False
         first = min(complete)
         start_velocity = None if first == 0 else self.sensors["odom"][first][2]
-        self.camera = FlyingCamera(self.config, self.agent_id, self.neighbour_ids, self.mounting, self.scenario.seed,
+        mounting = self.sensors["mount"][first] if self.stabilised else self.mounting
+        assert mounting is not None
+        self.camera = FlyingCamera(self.config, self.agent_id, self.neighbour_ids, mounting, self.scenario.seed,
                                    start_step=first, start_velocity=start_velocity)
         for buffer in self.sensors.values():
             for old in [s for s in buffer if s < first]:
@@ -242,7 +261,8 @@ class AgentNode(Node):
             except InputError as err:
                 self._reject(f"projection of step {msg.step}", err)
                 return
-            detection = TargetDetection.from_projection(u, v, image_size=self.config.image_size)
+            detection = TargetDetection.from_projection(u, v, pixel_count=max(1, int(msg.pixel_count)),
+                                                        image_size=self.config.image_size)
         else:
             detection = TargetDetection.not_detected()
         if self.loss.drops_image(msg.step):
@@ -330,7 +350,7 @@ class AgentNode(Node):
         while self.camera is not None:
             k = self.step
             if self.predicted_result is None:
-                if not all(k in self.sensors[kind] for kind in ("image", "odom", "neighbours")):
+                if not all(k in self.sensors[kind] for kind in self.sensor_kinds):
                     return
                 self._round_predict()
                 self.waiting_since = time.monotonic()
@@ -369,7 +389,7 @@ class AgentNode(Node):
         """Free-running: sensors of a newer step arrived; finish the current one with what we have."""
         while self.step < newest and self.camera is not None:
             if self.predicted_result is None:
-                if not all(self.step in self.sensors[kind] for kind in ("image", "odom", "neighbours")):
+                if not all(self.step in self.sensors[kind] for kind in self.sensor_kinds):
                     self._drop_step()  # never got this step's sensors: skip it
                     continue
                 self._round_predict()
@@ -390,10 +410,11 @@ class AgentNode(Node):
         k = self.step
         _, attitude, _ = self.sensors["odom"][k]
         observed = self.sensors["image"][k]
+        mounting = self.sensors["mount"][k] if self.stabilised else None
         if isinstance(observed, TargetDetection):
-            result = self.camera.predict(k, attitude_xyzw=attitude, detection=observed)
+            result = self.camera.predict(k, attitude_xyzw=attitude, detection=observed, camera_mounting=mounting)
         else:
-            result = self.camera.predict(k, attitude_xyzw=attitude, image=observed)
+            result = self.camera.predict(k, attitude_xyzw=attitude, image=observed, camera_mounting=mounting)
         self.predicted_result = result
         self._publish_share(self.pub_predicted, VelocityShare.PREDICTED, result.predicted_velocity)
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Quaternion, Vector3
+from geometry_msgs.msg import Point, Quaternion, TransformStamped, Vector3
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -39,6 +39,7 @@ __all__ = [
     "drone_namespace",
     "drone_topic",
     "finite_vector",
+    "mounting_msg",
     "point_msg",
     "quaternion_msg",
     "spin",
@@ -166,6 +167,20 @@ def point_msg(values: FloatArray | Sequence[float]) -> Point:
 def quaternion_msg(q_xyzw: FloatArray | Sequence[float]) -> Quaternion:
     x, y, z, w = (float(v) for v in q_xyzw)
     return Quaternion(x=x, y=y, z=z, w=w)
+
+
+def mounting_msg(agent_id: int, stamp: Time, q_xyzw: FloatArray | Sequence[float]) -> TransformStamped:
+    """``camera/mounting`` of drone ``agent_id``: the transform fc<i>/base_link -> fc<i>/camera_optical.
+
+    ``q_xyzw`` is R_bc (optical to body) as a quaternion (x, y, z, w); the camera centre is the body
+    origin, so the translation is zero. ``stamp`` is the step's sim time (step 0 for a rigid mount).
+    """
+    msg = TransformStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = f"fc{agent_id}/base_link"
+    msg.child_frame_id = f"fc{agent_id}/camera_optical"
+    msg.transform.rotation = quaternion_msg(q_xyzw)
+    return msg
 
 
 def finite_vector(msg: Any, what: str, fields: str = "xyz") -> FloatArray:

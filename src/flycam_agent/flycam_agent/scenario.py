@@ -35,8 +35,10 @@ from flycam_agent.core.faults import MessageLoss
 
 __all__ = [
     "CAMERA_MODES",
+    "CAMERA_MOUNTS",
     "HEADING_MODES",
     "PRESETS",
+    "STABILISED_MOUNTS",
     "Scenario",
     "ScenarioError",
     "agent_config",
@@ -48,6 +50,9 @@ __all__ = [
 ]
 
 CAMERA_MODES = ("rendered", "projection")
+CAMERA_MOUNTS = ("locked", "follow", "rigid")
+STABILISED_MOUNTS = ("locked", "follow")
+"""Mounts that move the camera relative to the body: their report (camera/mounting) comes every step."""
 TAKEOFF_YAWS = ("velocity", "target")
 HEADING_MODES = ("goal", "velocity", "hold")
 PRESETS = ("lt", "st", "t1", "t2")
@@ -77,6 +82,9 @@ class Scenario:
         camera_mode: "rendered" (pybullet TinyRenderer + OpenCV detector) or "projection"
             (exact pinhole projection of the target centre, no rendering).
         heading_mode: "goal" (the paper's Eq. 10), "velocity" or "hold" (SPEC 4).
+        camera_mount: how the camera is held (SPEC 2): "locked" (a stabilised gimbal holding the
+            camera at its k = 0 world attitude R_i(0) R_c: the paper's setting), "follow" (roll
+            and pitch stabilised, yaw with the body) or "rigid" (fixed to the body).
         image_size: image side W = H [px], > 0.
         angle_of_view: full angle of view phi [rad], in (0, pi).
         control_period: dk [s], > 0.
@@ -122,6 +130,7 @@ class Scenario:
     seed: int = 0
     camera_mode: str = "rendered"
     heading_mode: str = "goal"
+    camera_mount: str = "locked"
     image_size: int = 100
     angle_of_view: float = math.pi / 5.0
     control_period: float = 0.04
@@ -176,6 +185,9 @@ class Scenario:
         _require(self.camera_mode in CAMERA_MODES, "camera_mode", self.camera_mode, f"must be one of {CAMERA_MODES}")
         _require(
             self.heading_mode in HEADING_MODES, "heading_mode", self.heading_mode, f"must be one of {HEADING_MODES}"
+        )
+        _require(
+            self.camera_mount in CAMERA_MOUNTS, "camera_mount", self.camera_mount, f"must be one of {CAMERA_MOUNTS}"
         )
         _require(self.takeoff_yaw in TAKEOFF_YAWS, "takeoff_yaw", self.takeoff_yaw, f"must be one of {TAKEOFF_YAWS}")
         _require(bool(self.trajectory.strip()), "trajectory", self.trajectory, "must not be empty")

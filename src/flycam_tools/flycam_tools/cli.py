@@ -3,7 +3,8 @@
 The scenario options are the same everywhere::
 
     [--scenario FILE|lt|st|t1|t2] [--trajectory LT|ST|T1|T2|FILE] [--n N] [--seed S]
-    [--camera rendered|projection] [--heading goal|velocity|hold] [--set name=value ...]
+    [--camera rendered|projection] [--heading goal|velocity|hold] [--mount locked|follow|rigid]
+    [--set name=value ...]
 
 Flags override the file; ``--set`` overrides everything. ``flycam-scenario`` resolves them
 into one validated params file that every process of a distributed run then reads.
@@ -17,7 +18,15 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from flycam_agent.scenario import CAMERA_MODES, HEADING_MODES, Scenario, ScenarioError, load_scenario, scenario_to_yaml
+from flycam_agent.scenario import (
+    CAMERA_MODES,
+    CAMERA_MOUNTS,
+    HEADING_MODES,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    scenario_to_yaml,
+)
 from flycam_world.core.trajectories import load_trajectory
 
 __all__ = ["add_scenario_arguments", "check_world", "main", "scenario_from_args"]
@@ -33,6 +42,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--seed", type=int, default=None, help="seed of every random draw")
     group.add_argument("--camera", choices=CAMERA_MODES, default=None, dest="camera_mode", help="camera mode")
     group.add_argument("--heading", choices=HEADING_MODES, default=None, dest="heading_mode", help="heading mode")
+    group.add_argument("--mount", choices=CAMERA_MOUNTS, default=None, dest="camera_mount",
+                       help="camera mount: locked (stabilised gimbal, the paper), follow (yaw with the body), rigid")
     group.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="assignments",
                        help="override any scenario value (repeatable), e.g. --set alpha=0.1")
 
@@ -40,7 +51,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The validated scenario of parsed options (raises ScenarioError)."""
     overrides: dict[str, Any] = {}
-    for name in ("trajectory", "n_cameras", "seed", "camera_mode", "heading_mode"):
+    for name in ("trajectory", "n_cameras", "seed", "camera_mode", "heading_mode", "camera_mount"):
         value = getattr(args, name)
         if value is not None:
             overrides[name] = value

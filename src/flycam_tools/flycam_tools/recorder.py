@@ -1,9 +1,10 @@
 """The run recorder: every topic of a flycam run into a rosbag2 MCAP bag, losing nothing.
 
 Subscribes with raw CDR (``raw=True``) and a deep reliable queue to every topic of the topic
-contract (docs/INTERFACES.md) for the scenario's N and camera mode, and writes the bytes unchanged
-with rosbags. Messages are grouped by step (from their header stamp): when all ``8 N + 2``
-messages of step k are in, they are written in a fixed topic order with their sim-time stamp as
+contract (docs/INTERFACES.md) for the scenario's N, camera mode and camera mount, and writes the
+bytes unchanged with rosbags. Messages are grouped by step (from their header stamp): when all
+``8 N + 2`` messages of step k are in (``9 N + 2`` with a stabilised camera mount, whose
+``camera/mounting`` comes every step), they are written in a fixed topic order with their sim-time stamp as
 record time, and ``/flycam/step_ack`` tells the world it may go on. So the lockstep never
 outruns the recorder, and the same run gives the same bag, byte for byte.
 
@@ -37,7 +38,7 @@ from std_msgs.msg import Header
 
 import flycam_tools
 from flycam_agent import ros_io
-from flycam_agent.scenario import Scenario, scenario_to_yaml
+from flycam_agent.scenario import STABILISED_MOUNTS, Scenario, scenario_to_yaml
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare, WorldState
 from flycam_tools.bag import RunWriter
 from flycam_tools.errors import FlycamError
@@ -70,16 +71,20 @@ def run_topics(scenario: Scenario) -> list[RecordedTopic]:
     topics = [RecordedTopic("/clock", Clock, _msgtype(Clock)),
               RecordedTopic(ros_io.GROUND_TRUTH_TOPIC, WorldState, _msgtype(WorldState))]
     camera = (ros_io.IMAGE, Image) if scenario.camera_mode == "rendered" else (ros_io.PROJECTION, Detection)
+    stabilised = scenario.camera_mount in STABILISED_MOUNTS
+    mounting: list[tuple[str, type]] = [(ros_io.MOUNTING, TransformStamped)] if stabilised else []
     per_drone: list[tuple[str, type]] = [
-        camera, (ros_io.CAMERA_INFO, CameraInfo), (ros_io.ODOM, Odometry), (ros_io.NEIGHBOURS, NeighbourReadings),
+        *mounting, camera, (ros_io.CAMERA_INFO, CameraInfo), (ros_io.ODOM, Odometry),
+        (ros_io.NEIGHBOURS, NeighbourReadings),
         (ros_io.PREDICTED, VelocityShare), (ros_io.CONSENSUS, VelocityShare), (ros_io.DETECTION, Detection),
         (ros_io.GOAL, Goal),
     ]
     for i in range(1, scenario.n_cameras + 1):
         topics += [RecordedTopic(ros_io.drone_topic(i, suffix), cls, _msgtype(cls)) for suffix, cls in per_drone]
-    for i in range(1, scenario.n_cameras + 1):
-        topics.append(RecordedTopic(ros_io.drone_topic(i, ros_io.MOUNTING), TransformStamped,
-                                    _msgtype(TransformStamped), per_step=False))
+    if not stabilised:  # a rigid camera's mounting comes once, latched
+        for i in range(1, scenario.n_cameras + 1):
+            topics.append(RecordedTopic(ros_io.drone_topic(i, ros_io.MOUNTING), TransformStamped,
+                                        _msgtype(TransformStamped), per_step=False))
     return topics
 
 

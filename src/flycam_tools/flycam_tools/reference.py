@@ -26,8 +26,8 @@ from flycam_agent.geometry import FloatArray, quat_to_matrix
 from flycam_agent.scenario import Scenario, agent_config, message_loss
 from flycam_tools.metrics import DetectionSeries, GroundTruthSeries
 from flycam_world.bridge import world_config
-from flycam_world.core.cameras import TargetProjection
 from flycam_world.core.scene import DroneGoal, GroundTruth, World
+from flycam_world.core.silhouette import TargetSilhouette
 
 __all__ = ["RunArrays", "detection_of_projection", "run_reference"]
 
@@ -36,11 +36,12 @@ SHARE_PREDICTED = 0
 SHARE_CONSENSUS = 1
 
 
-def detection_of_projection(projection: TargetProjection, image_size: int) -> TargetDetection:
-    """The ideal detector of the projection camera mode (the agent node applies the same rule)."""
-    if not projection.in_image:
+def detection_of_projection(projection: TargetSilhouette, image_size: int) -> TargetDetection:
+    """The agent's detection of the projection camera mode's ideal detector (the agent node applies the same rule)."""
+    if not projection.detected:
         return TargetDetection.not_detected()
-    return TargetDetection.from_projection(projection.u, projection.v, image_size=image_size)
+    return TargetDetection.from_projection(projection.u, projection.v, pixel_count=projection.pixel_count,
+                                           image_size=image_size)
 
 
 @dataclasses.dataclass
@@ -125,14 +126,17 @@ def run_reference(
             for i in ids:
                 seen = observation.agents[i]
                 attitude = seen.odometry.orientation
+                mounting = seen.camera_mounting  # the camera mount's report of step k (R_c when rigid)
                 if losses[i].drops_image(k):
-                    result = agents[i].predict(k, attitude_xyzw=attitude, detection=TargetDetection.not_detected())
+                    result = agents[i].predict(k, attitude_xyzw=attitude, detection=TargetDetection.not_detected(),
+                                               camera_mounting=mounting)
                 elif seen.image is not None:
-                    result = agents[i].predict(k, attitude_xyzw=attitude, image=seen.image)
+                    result = agents[i].predict(k, attitude_xyzw=attitude, image=seen.image, camera_mounting=mounting)
                 else:
                     assert seen.projection is not None
                     detection = detection_of_projection(seen.projection, scenario.image_size)
-                    result = agents[i].predict(k, attitude_xyzw=attitude, detection=detection)
+                    result = agents[i].predict(k, attitude_xyzw=attitude, detection=detection,
+                                               camera_mounting=mounting)
                 predicted[i] = result.predicted_velocity
                 status.append(int(result.status))
                 uv.append((result.u, result.v))

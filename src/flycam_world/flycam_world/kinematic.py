@@ -17,11 +17,12 @@ Model:
   (roll = pitch = 0) with yaw = the heading of the goal's ``heading`` in the xy plane (kept when
   that is shorter than :data:`MIN_HEADING_NORM`); the angular velocity [rad/s, body] is the yaw
   change over dk about body z.
-- Camera mounting ``R_c = R_body(0)^T look_at_optical(x_i(0), target centre at k = 0)``, defined by
-  its quaternion (x, y, z, w) as in the pybullet world (an agent rebuilds the same matrix from the
-  published quaternion). The camera centre is the drone position.
-- ``"projection"`` camera mode: the exact pinhole projection of the target centre
-  (:class:`CentreProjection`). ``"rendered"``: :func:`render_view`, an RGB image drawn with OpenCV:
+- Camera mount: :class:`flycam_world.core.mount.CameraMount`, as in the pybullet world (aimed at
+  the target at k = 0, then ``locked``, ``follow`` or ``rigid``; the gimbal's report R_bc(k) is in
+  each drone's reading). The camera centre is the drone position.
+- ``"projection"`` camera mode: the ideal detector of :mod:`flycam_world.core.silhouette` (the
+  centroid of the pixels the target covers, what the agents' detector finds in a rendered image).
+  ``"rendered"``: :func:`render_view`, an RGB image drawn with OpenCV:
   a grey checker ground (one ray per pixel centre intersected with z = 0, luminance varied per
   checker cell, never red), a pale sky above the horizon, and the target as a pure red filled
   polygon: the convex hull (``cv2.convexHull``) of the 8 corners of the cube projected with
@@ -41,7 +42,6 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -49,15 +49,13 @@ from flycam_agent.core.formation import ring_neighbours
 from flycam_agent.geometry import (
     FloatArray,
     focal_length_px,
-    in_image,
-    look_at_optical,
     matrix_to_quat,
-    project_points,
-    quat_to_matrix,
     rot_z,
 )
 from flycam_agent.scenario import Scenario
+from flycam_world.core.mount import CAMERA_MOUNTS, CameraMount
 from flycam_world.core.sensors import Odometry, SensorNoise, proximity_readings
+from flycam_world.core.silhouette import NEAR_CLIP_M, TargetSilhouette, ideal_detection, target_mask
 from flycam_world.core.trajectories import CONTROL_PERIOD_S, Trajectory, load_trajectory
 
 __all__ = [
@@ -68,17 +66,14 @@ __all__ = [
     "SKY_RGB",
     "TAKEOFF_YAWS",
     "TARGET_RGB",
-    "CentreProjection",
     "DroneReading",
     "KinematicConfig",
     "KinematicGoal",
     "KinematicObservation",
     "KinematicTruth",
     "KinematicWorld",
-    "cube_corners",
     "formation_positions",
     "kinematic_config",
-    "project_centre",
     "render_view",
     "takeoff_yaw",
 ]
@@ -97,14 +92,10 @@ GROUND_DARK_LEVEL = 100.0
 GROUND_LIGHT_LEVEL = 150.0
 #: relative luminance variation per checker square (a deterministic hash of the square's indices)
 GROUND_VARIATION = 0.2
-#: corners closer than this [m] along the optical axis (or behind) disable the target polygon
-NEAR_CLIP_M = 0.05
 #: a goal heading shorter than this (xy plane) keeps the current yaw
 MIN_HEADING_NORM = 1e-9
 _PERIOD_TOLERANCE_S = 1e-9
 _MIN_DRONES = 3
-_MIN_POLYGON_VERTICES = 3
-_CUBE_CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
 _HASH_X = 73856093
 _HASH_Y = 19349663
 _HASH_LEVELS = 256
@@ -149,6 +140,7 @@ class KinematicConfig:
             zero) or "target" (towards the formation centre).
         lag_time_constant: tau [s] of the first-order lag towards the goal; 0 puts the drone on
             its goal at the end of every step.
+        camera_mount: "locked", "follow" or "rigid" (flycam_world.core.mount).
     """
 
     n_cameras: int = 6
@@ -168,6 +160,7 @@ class KinematicConfig:
     steps: int = 0
     takeoff_yaw: str = "velocity"
     lag_time_constant: float = 0.0
+    camera_mount: str = "locked"
 
     def __post_init__(self) -> None:
         _check_int("n_cameras", self.n_cameras, _MIN_DRONES)
@@ -191,6 +184,9 @@ class KinematicConfig:
         _check_int("steps", self.steps, 0)
         if self.takeoff_yaw not in TAKEOFF_YAWS:
             raise ValueError(f"KinematicConfig.takeoff_yaw must be one of {TAKEOFF_YAWS}, got {self.takeoff_yaw!r}")
+        if self.camera_mount not in CAMERA_MOUNTS:
+            raise ValueError(
+                f"KinematicConfig.camera_mount must be one of {CAMERA_MOUNTS}, got {self.camera_mount!r}")
         if self.altitude <= self.target_size:
             raise ValueError(
                 f"KinematicConfig.altitude {self.altitude!r} m must be above the target (size {self.target_size!r} m)"
@@ -217,6 +213,7 @@ def kinematic_config(scenario: Scenario, *, lag_time_constant: float = 0.0) -> K
         steps=scenario.steps,
         takeoff_yaw=scenario.takeoff_yaw,
         lag_time_constant=lag_time_constant,
+        camera_mount=scenario.camera_mount,
     )
 
 
@@ -248,23 +245,6 @@ class KinematicGoal:
 
 
 @dataclass(frozen=True)
-class CentreProjection:
-    """Exact projection of the target centre into one camera.
-
-    Attributes:
-        u: centred image coordinate [px], to the right; NaN when behind the camera.
-        v: centred image coordinate [px], downwards; NaN when behind the camera.
-        in_front: the target centre is in front of the camera (positive depth).
-        in_image: in front and inside the image, borders included.
-    """
-
-    u: float
-    v: float
-    in_front: bool
-    in_image: bool
-
-
-@dataclass(frozen=True)
 class DroneReading:
     """What drone i's own sensors give at step k.
 
@@ -273,7 +253,9 @@ class DroneReading:
         step: k.
         time: t = k dk [s].
         image: RGB uint8 (H, W, 3), row 0 at the top ("rendered" mode), else None.
-        projection: exact target-centre projection ("projection" mode), else None.
+        projection: the ideal detector's view of the target ("projection" mode), else None.
+        camera_mounting: R_bc(k), optical to body (3, 3), rebuilt from ``mounting_quaternion``.
+        mounting_quaternion: the camera mount's report R_bc(k), (x, y, z, w), w >= 0.
         odometry: position [m, odometry frame], attitude (x, y, z, w) body to world, velocities.
         neighbours: ``{j: r_ij}`` [m, ENU axes], vector from drone i to neighbour j.
     """
@@ -282,7 +264,9 @@ class DroneReading:
     step: int
     time: float
     image: NDArray[np.uint8] | None
-    projection: CentreProjection | None
+    projection: TargetSilhouette | None
+    camera_mounting: FloatArray
+    mounting_quaternion: FloatArray
     odometry: Odometry
     neighbours: dict[int, FloatArray]
 
@@ -355,23 +339,6 @@ def takeoff_yaw(mode: str, start: FloatArray, start_velocity: FloatArray) -> flo
     return math.atan2(float(start_velocity[1]), float(start_velocity[0]))
 
 
-def cube_corners(centre: FloatArray, size: float) -> FloatArray:
-    """(8, 3) corners [m, world] of an axis-aligned cube of side ``size`` [m] centred at ``centre`` [m]."""
-    if not (math.isfinite(size) and size > 0.0):
-        raise ValueError(f"cube_corners: size must be a positive finite number [m], got {size!r}")
-    return np.asarray(centre, dtype=float) + 0.5 * size * _CUBE_CORNER_SIGNS
-
-
-def project_centre(
-    target_position: FloatArray, camera_position: FloatArray, camera_rotation: FloatArray, focal_px: float,
-    image_size: int,
-) -> CentreProjection:
-    """Exact projection of ``target_position`` [m, world] into a camera (``camera_rotation`` optical -> world)."""
-    uv, front = project_points(np.asarray(target_position, dtype=float), camera_position, camera_rotation, focal_px)
-    inside = bool(front[0]) and bool(in_image(uv, image_size, image_size)[0])
-    return CentreProjection(u=float(uv[0, 0]), v=float(uv[0, 1]), in_front=bool(front[0]), in_image=inside)
-
-
 def _ground_levels(x: FloatArray, y: FloatArray) -> FloatArray:
     """Grey level of the ground at world (x, y) [m]: checker squares with a per-square luminance hash."""
     ix = np.floor(x / GROUND_TILE_M).astype(np.int64)
@@ -417,42 +384,9 @@ def render_view(
         scale = -eye[2] / rays[..., 2][down]
         levels = _ground_levels(eye[0] + scale * rays[..., 0][down], eye[1] + scale * rays[..., 1][down])
         image[down] = np.clip(np.rint(levels), 0, 255).astype(np.uint8)[:, None]
-    corners = cube_corners(target_position, target_size)
-    depth = (corners - eye) @ rotation[:, 2]
-    if np.all(depth >= NEAR_CLIP_M):
-        uv, _ = project_points(corners, eye, rotation, focal_px)
-        image[_hull_mask(uv, image_size)] = np.array(TARGET_RGB, dtype=np.uint8)
+    mask = target_mask(target_position, target_size, eye, rotation, focal_px, image_size)
+    image[mask] = np.array(TARGET_RGB, dtype=np.uint8)
     return image
-
-
-def _hull_mask(uv: FloatArray, image_size: int) -> NDArray[np.bool_]:
-    """Pixels whose centres lie in the convex hull (borders included) of centred points ``uv`` [px], (n, 2).
-
-    The hull comes from ``cv2.convexHull``; it is filled by a pixel-centre test rather than
-    ``cv2.fillConvexPoly``, which also paints boundary pixels whose centres are outside (measured
-    at k = 0: 23 % more pixels than the hull area and a +0.5 px bias of the centroid in v).
-    """
-    mask = np.zeros((image_size, image_size), dtype=bool)
-    order = cv2.convexHull(uv.astype(np.float32), returnPoints=False).reshape(-1)
-    hull = uv[order]
-    if hull.shape[0] < _MIN_POLYGON_VERTICES:
-        return mask
-    low = np.floor(hull.min(axis=0) + image_size / 2.0 - 0.5).astype(int)
-    high = np.ceil(hull.max(axis=0) + image_size / 2.0 - 0.5).astype(int)
-    c0, r0 = np.maximum(low, 0)
-    c1, r1 = np.minimum(high, image_size - 1)
-    if c0 > c1 or r0 > r1:
-        return mask
-    centres_u = np.arange(c0, c1 + 1, dtype=float) + 0.5 - image_size / 2.0
-    centres_v = np.arange(r0, r1 + 1, dtype=float) + 0.5 - image_size / 2.0
-    u, v = np.meshgrid(centres_u, centres_v)
-    edges = np.roll(hull, -1, axis=0) - hull
-    cross = edges[:, 0, None, None] * (v - hull[:, 1, None, None]) - edges[:, 1, None, None] * (
-        u - hull[:, 0, None, None]
-    )
-    inside = np.all(cross >= 0.0, axis=0) | np.all(cross <= 0.0, axis=0)
-    mask[r0 : r1 + 1, c0 : c1 + 1] = inside
-    return mask
 
 
 def _wrap_angle(angle: float) -> float:
@@ -493,8 +427,9 @@ class KinematicWorld:
         start_velocity = np.array([config.start_speed, 0.0, 0.0])
         target0 = self.trajectory.position[0]
         self.takeoff_points: dict[int, FloatArray] = {}
-        self.camera_mountings: dict[int, FloatArray] = {}  # R_c, optical to body
-        self.camera_mounting_quaternions: dict[int, FloatArray] = {}  # (x, y, z, w), optical to body
+        self.camera_mounts: dict[int, CameraMount] = {}
+        self.camera_mountings: dict[int, FloatArray] = {}  # R_c(0), optical to body
+        self.camera_mounting_quaternions: dict[int, FloatArray] = {}  # (x, y, z, w) of R_c(0)
         self._positions: dict[int, FloatArray] = {}
         self._velocities: dict[int, FloatArray] = {}
         self._yaws: dict[int, float] = {}
@@ -503,10 +438,11 @@ class KinematicWorld:
         for i, start in zip(self.agent_ids, starts, strict=True):
             yaw = takeoff_yaw(config.takeoff_yaw, start, start_velocity)
             body = rot_z(yaw)
-            mounting_q = matrix_to_quat(body.T @ look_at_optical(start, target0))
+            mount = CameraMount(config.camera_mount, body, start, target0)
             self.takeoff_points[i] = start.copy()
-            self.camera_mounting_quaternions[i] = mounting_q
-            self.camera_mountings[i] = quat_to_matrix(mounting_q)
+            self.camera_mounts[i] = mount
+            self.camera_mounting_quaternions[i] = mount.rigid_quaternion.copy()
+            self.camera_mountings[i] = mount.rigid_mounting.copy()
             self._positions[i] = start.copy()
             self._velocities[i] = start_velocity.copy()
             self._yaws[i] = yaw
@@ -557,7 +493,8 @@ class KinematicWorld:
         for i in self.agent_ids:
             body = self.body_rotation(i)
             eye = self._positions[i]
-            r_wc = body @ self.camera_mountings[i]
+            mount = self.camera_mounts[i].reading(body)
+            r_wc = mount.camera_rotation
             body_quats.append(matrix_to_quat(body))
             cam_quats.append(matrix_to_quat(r_wc))
             image = None
@@ -565,7 +502,7 @@ class KinematicWorld:
             if cfg.camera_mode == "rendered":
                 image = render_view(eye, r_wc, self.focal_px, cfg.image_size, target, cfg.target_size)
             else:
-                projection = project_centre(target, eye, r_wc, self.focal_px, cfg.image_size)
+                projection = ideal_detection(target, cfg.target_size, eye, r_wc, self.focal_px, cfg.image_size)
             odometry = Odometry(
                 position=eye - self.takeoff_points[i] + self._noise.drift(i),
                 orientation=body_quats[-1].copy(),
@@ -573,7 +510,8 @@ class KinematicWorld:
                 angular_velocity=np.array([0.0, 0.0, self._yaw_rates[i]]),
             )
             agents[i] = DroneReading(
-                agent_id=i, step=k, time=t, image=image, projection=projection, odometry=odometry,
+                agent_id=i, step=k, time=t, image=image, projection=projection,
+                camera_mounting=mount.mounting, mounting_quaternion=mount.mounting_quaternion, odometry=odometry,
                 neighbours=proximity_readings(i, self._positions, self.neighbour_map[i],
                                               self._noise.proximity_noise(i)),
             )

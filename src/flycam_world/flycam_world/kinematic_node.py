@@ -44,6 +44,7 @@ from std_msgs.msg import Header
 from flycam_agent import ros_io
 from flycam_agent.geometry import quat_to_matrix
 from flycam_agent.ros_io import InputError, drone_topic
+from flycam_agent.scenario import STABILISED_MOUNTS
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, WorldState
 from flycam_world.kinematic import DroneReading, KinematicGoal, KinematicTruth, KinematicWorld, kinematic_config
 
@@ -118,7 +119,9 @@ class KinematicWorldNode(Node):
             self.create_subscription(Goal, drone_topic(i, ros_io.GOAL), self._goal_handler(i), stream)
         self.create_subscription(StepAck, ros_io.STEP_ACK_TOPIC, self._on_ack, stream)
         self.create_subscription(StepAck, ros_io.READY_TOPIC, self._on_ready, ros_io.LATCHED_QOS)
-        self._publish_mountings()
+        self.stabilised = self.scenario.camera_mount in STABILISED_MOUNTS
+        if not self.stabilised:
+            self._publish_mountings()
         self.wait_started = time.monotonic()
         self.ready_timer = ros_io.wall_timer(self, READY_POLL_S, self._check_start)
         self.timeout_timer = ros_io.wall_timer(self, TIMEOUT_POLL_S, self._check_step_timeout)
@@ -131,12 +134,10 @@ class KinematicWorldNode(Node):
 
     # ------------------------------------------------------------------ start-up
     def _publish_mountings(self) -> None:
+        """A rigid camera's mounting R_c, once (latched)."""
+        stamp = ros_io.stamp_of_step(0, self.period)
         for i in self.ids:
-            msg = TransformStamped()
-            msg.header = Header(stamp=ros_io.stamp_of_step(0, self.period), frame_id=f"fc{i}/base_link")
-            msg.child_frame_id = f"fc{i}/camera_optical"
-            msg.transform.rotation = ros_io.quaternion_msg(self.world.camera_mounting_quaternions[i])
-            self.pubs[i]["mounting"].publish(msg)
+            self.pubs[i]["mounting"].publish(ros_io.mounting_msg(i, stamp, self.world.camera_mounting_quaternions[i]))
 
     def _on_ready(self, msg: StepAck) -> None:
         self.ready.add(msg.node)
@@ -257,6 +258,8 @@ class KinematicWorldNode(Node):
         pubs = self.pubs[i]
         size = self.scenario.image_size
         optical = f"fc{i}/camera_optical"
+        if self.stabilised:  # the gimbal's report of this step comes before the image
+            pubs["mounting"].publish(ros_io.mounting_msg(i, stamp, seen.mounting_quaternion))
         if seen.image is not None:
             image = Image(header=Header(stamp=stamp, frame_id=optical), height=size, width=size, encoding="rgb8",
                           is_bigendian=0, step=3 * size)
@@ -267,8 +270,8 @@ class KinematicWorldNode(Node):
             assert projection is not None
             pubs["camera"].publish(Detection(
                 header=Header(stamp=stamp, frame_id=optical), agent_id=i, step=seen.step,
-                status=Detection.DETECTED if projection.in_image else Detection.NOT_VISIBLE,
-                u=float(projection.u), v=float(projection.v), pixel_count=1 if projection.in_image else 0))
+                status=Detection.DETECTED if projection.detected else Detection.NOT_VISIBLE,
+                u=float(projection.u), v=float(projection.v), pixel_count=projection.pixel_count))
         pubs["info"].publish(camera_info_msg(stamp, optical, size, self.world.focal_px))
         odom = Odometry(header=Header(stamp=stamp, frame_id=f"fc{i}/odom"), child_frame_id=f"fc{i}/base_link")
         odom.pose.pose.position = ros_io.point_msg(seen.odometry.position)

@@ -1,7 +1,8 @@
 """The world node: a thin ROS adapter over :class:`flycam_world.core.scene.World`.
 
 It owns time (publishes /clock; every node runs with use_sim_time), publishes each drone's
-camera image (or exact projection), camera info, camera mounting, odometry and neighbour
+camera image (or the ideal detector's result), camera info, camera mounting (once, latched, for a
+rigid camera; every step, before the image, for a stabilised mount), odometry and neighbour
 readings, publishes the ground truth for the judge, and flies the agents' goals with the
 on-board SE(3) controller. Lockstep (default): step k+1 starts only when every goal of step k and
 the recorder's acknowledgement of step k are in (docs/INTERFACES.md). A goal missing for longer
@@ -46,6 +47,7 @@ from std_msgs.msg import Header
 from flycam_agent import ros_io
 from flycam_agent.geometry import quat_to_matrix
 from flycam_agent.ros_io import InputError, drone_topic
+from flycam_agent.scenario import STABILISED_MOUNTS
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, WorldState
 from flycam_world.bridge import world_config
 from flycam_world.core.scene import AgentObservation, DroneGoal, GroundTruth, World
@@ -183,7 +185,9 @@ class WorldNode(Node):
             self.create_subscription(Goal, drone_topic(i, ros_io.GOAL), self._goal_handler(i), stream)
         self.create_subscription(StepAck, ros_io.STEP_ACK_TOPIC, self._on_ack, stream)
         self.create_subscription(StepAck, ros_io.READY_TOPIC, self._on_ready, ros_io.LATCHED_QOS)
-        self._publish_mountings()
+        self.stabilised = self.scenario.camera_mount in STABILISED_MOUNTS
+        if not self.stabilised:
+            self._publish_mountings()
         self.wait_started = time.monotonic()
         self.ready_timer = ros_io.wall_timer(self, READY_POLL_S, self._check_start)
         self.timeout_timer = ros_io.wall_timer(self, TIMEOUT_POLL_S, self._check_step_timeout)
@@ -199,13 +203,10 @@ class WorldNode(Node):
 
     # ------------------------------------------------------------------ start-up
     def _publish_mountings(self) -> None:
+        """A rigid camera's mounting R_c, once (latched)."""
+        stamp = ros_io.stamp_of_step(0, self.period)
         for i in self.ids:
-            q = self.world.camera_mounting_quaternions[i]
-            msg = TransformStamped()
-            msg.header = Header(stamp=ros_io.stamp_of_step(0, self.period), frame_id=f"fc{i}/base_link")
-            msg.child_frame_id = f"fc{i}/camera_optical"
-            msg.transform.rotation = ros_io.quaternion_msg(q)
-            self.pubs[i]["mounting"].publish(msg)
+            self.pubs[i]["mounting"].publish(ros_io.mounting_msg(i, stamp, self.world.camera_mounting_quaternions[i]))
 
     def _on_ready(self, msg: StepAck) -> None:
         self.ready.add(msg.node)
@@ -404,12 +405,14 @@ class WorldNode(Node):
         i = seen.agent_id
         pubs = self.pubs[i]
         optical = f"fc{i}/camera_optical"
+        if self.stabilised:  # the gimbal's report of this step comes before the image
+            pubs["mounting"].publish(ros_io.mounting_msg(i, stamp, seen.mounting_quaternion))
         if seen.projection is not None:  # projection mode (the images follow in _publish_step)
             projection = seen.projection
             pubs["camera"].publish(Detection(
                 header=Header(stamp=stamp, frame_id=optical), agent_id=i, step=seen.step,
-                status=Detection.DETECTED if projection.in_image else Detection.NOT_VISIBLE,
-                u=float(projection.u), v=float(projection.v), pixel_count=1 if projection.in_image else 0))
+                status=Detection.DETECTED if projection.detected else Detection.NOT_VISIBLE,
+                u=float(projection.u), v=float(projection.v), pixel_count=projection.pixel_count))
         pubs["info"].publish(self._camera_info(stamp, optical))
         odom = Odometry(header=Header(stamp=stamp, frame_id=f"fc{i}/odom"), child_frame_id=f"fc{i}/base_link")
         odom.pose.pose.position = ros_io.point_msg(seen.odometry.position)

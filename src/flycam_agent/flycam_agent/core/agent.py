@@ -246,7 +246,9 @@ class FlyingCamera:
         agent_id: this agent's id (integer >= 0; 1..N in flycam).
         neighbour_ids: ids of its neighbours D_i in priority order (``ring_neighbours``); the
             first two usable ones feed the circle rule. Unique, not containing ``agent_id``.
-        camera_mounting: R_c (3x3 rotation), optical to body.
+        camera_mounting: R_c (3x3 rotation), optical to body: the camera mount at take-off, used by
+            every step that does not bring its own (a rigid mount); a stabilised mount passes its
+            report of each step to :meth:`predict`.
         seed: run seed (integer >= 0); the noise generator is ``default_rng([seed, agent_id])``.
         start_step: first step this agent sees (0, or the step at which it (re)joins a run).
         start_velocity: v_i(k-1) at that step [m/s, ENU] (default ``config.start_velocity``); a
@@ -329,7 +331,7 @@ class FlyingCamera:
 
     @property
     def camera_mounting(self) -> FloatArray:
-        """R_c (3x3), optical to body."""
+        """R_c (3x3), optical to body, as given at construction (the take-off mount)."""
         return self._camera_mounting.copy()
 
     @property
@@ -386,12 +388,16 @@ class FlyingCamera:
         attitude_xyzw: FloatArray | Sequence[float],
         image: np.ndarray | None = None,
         detection: TargetDetection | None = None,
+        camera_mounting: FloatArray | Sequence[Sequence[float]] | None = None,
     ) -> PredictResult:
         """Round 1 of step k: detection, noise model and Eq. 1-4.
 
         Args:
             step: k (must be the expected step, round PREDICT).
             attitude_xyzw: body attitude at step k, quaternion (x, y, z, w), body to world.
+            camera_mounting: R_bc(k) (3x3), optical to body: the camera mount's report of step k
+                (a gimbal's base_link -> camera_optical); None uses the mounting given at
+                construction. The image axes of Eq. 2-4 are those of R_body(k) R_bc(k).
             image: RGB uint8 (W, W, 3) camera image with W = config.image_size; or
             detection: an exact detection (the world's projection mode). Exactly one of the two.
 
@@ -399,6 +405,8 @@ class FlyingCamera:
         """
         self._expect("predict", step, StepPhase.PREDICT)
         q = as_quaternion(attitude_xyzw, "attitude_xyzw")
+        mounting = self._camera_mounting if camera_mounting is None else as_rotation(camera_mounting,
+                                                                                     "camera_mounting")
         if (image is None) == (detection is None):
             raise ValueError(f"agent {self._agent_id}: predict needs exactly one of image= and detection=")
         if image is not None:
@@ -423,7 +431,7 @@ class FlyingCamera:
             int(step), self._agent_id, start=cfg.blackout_start, steps=cfg.blackout_steps, agents=cfg.blackout_agents
         ):
             noisy = NoisyDetection(DetectionStatus.DROPPED, math.nan, math.nan, noisy.pixel_count)
-        thrust = self._thrust.step(noisy, q, self._camera_mounting, self._velocity)
+        thrust = self._thrust.step(noisy, q, mounting, self._velocity)
         if self._schedule is not None or self._lost is not None:
             thrust = self._extended_velocity(noisy, thrust)
         self._predicted = thrust.velocity.copy()

@@ -83,7 +83,7 @@ def ground_axes(
 
     Args:
         attitude_xyzw: body attitude, quaternion (x, y, z, w), body to world (ENU).
-        camera_mounting: R_c (3x3), optical to body.
+        camera_mounting: R_c (3x3), optical to body (the camera mount's report at this step).
 
     Returns:
         h_x, h_y: unit horizontal vectors (ENU, z = 0) along the world projections of the image

@@ -18,6 +18,7 @@
     seed: 0
     camera_mode: rendered   # rendered | projection
     heading_mode: goal      # goal (Eq. 10) | velocity | hold
+    camera_mount: locked    # locked (stabilised gimbal, the paper) | follow | rigid
     image_size: 100         # W = H [px]
     angle_of_view: 0.6283185307179586  # phi = pi/5 [rad]
     control_period: 0.04    # dk [s]

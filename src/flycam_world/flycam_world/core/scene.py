@@ -17,7 +17,11 @@ Scene (SPEC 2, 6):
   i = 1..N, with initial velocity (start_speed, 0, 0) m/s, level (roll = pitch = 0) and yaw
   facing the formation centre (body x from x_i(0) towards the origin:
   ``yaw_i = atan2(-y_i, -x_i)``). The take-off point (odometry origin) is x_i(0).
-- Camera mounting ``R_c,i = R_i(0)^T look_at_optical(x_i(0), target centre at k = 0)``.
+- Camera mount (:mod:`.mount`, scenario ``camera_mount``): aimed at the target at k = 0,
+  ``R_c,i = R_i(0)^T look_at_optical(x_i(0), target centre at k = 0)``; then held at its k = 0
+  world attitude (``locked``, the default), turned with the body's yaw only (``follow``) or fixed
+  to the body (``rigid``). The gimbal's report R_bc(k) (base_link -> camera_optical) is part of
+  each drone's observation.
 - Neighbours: ``flycam_agent.core.formation.ring_neighbours(N, i, k=config.neighbours)``
   (i-1, i+1, ... nearest first), unless an explicit neighbour map is given.
 
@@ -66,18 +70,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from flycam_agent.core.formation import ring_neighbours
-from flycam_agent.geometry import FloatArray, matrix_to_quat, quat_to_matrix
+from flycam_agent.geometry import FloatArray, matrix_to_quat
 from flycam_world.core._pybullet import p
 
-from .cameras import (
-    CAMERA_MODES,
-    CameraModel,
-    TargetProjection,
-    camera_pose,
-    mounting_rotation,
-    project_target,
-    render_rgb,
-)
+from .cameras import CAMERA_MODES, CameraModel, render_rgb
+from .mount import CAMERA_MOUNTS, CameraMount, MountReading
 from .quadrotor import (
     DEFAULT_BODY_HALF_EXTENTS_M,
     Quadrotor,
@@ -88,6 +85,7 @@ from .quadrotor import (
 )
 from .se3 import QuadrotorParams
 from .sensors import Odometry, SensorNoise, odometry_from_state, proximity_readings
+from .silhouette import TargetSilhouette, ideal_detection
 from .trajectories import CONTROL_PERIOD_S, Trajectory, load_trajectory
 
 if TYPE_CHECKING:  # render_pool builds on this module; World imports it only when it is used
@@ -168,7 +166,7 @@ class WorldConfig:
         angle_of_view: phi [rad] (both axes).
         control_period: dk [s]; must match the trajectory's sample spacing (0.04 s).
         physics_substeps: controlled physics steps per control step (10 -> 250 Hz).
-        camera_mode: "rendered" (RGB images) or "projection" (exact target projection).
+        camera_mode: "rendered" (RGB images) or "projection" (the ideal detector, :mod:`.silhouette`).
         target_size: side [m] of the red target cube.
         proximity_noise: std [m] per axis of the proximity sensor noise.
         odometry_drift: odometry random-walk intensity [m/sqrt(s)] per axis.
@@ -179,6 +177,8 @@ class WorldConfig:
         takeoff_yaw: body heading at k = 0: "velocity" (body x along the start velocity, +x when
             it is zero: what Eq. 10 commands at k = 0, so no yaw jump at the start) or "target"
             (body x towards the formation centre). The camera is aimed at the target either way.
+        camera_mount: "locked" (stabilised, held at its k = 0 world attitude), "follow" (roll and
+            pitch stabilised, yaw with the body) or "rigid" (body-fixed); SPEC 2, :mod:`.mount`.
     """
 
     n_cameras: int = 6
@@ -199,6 +199,7 @@ class WorldConfig:
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     steps: int = 0
     takeoff_yaw: str = "velocity"
+    camera_mount: str = "locked"
 
     def __post_init__(self) -> None:
         _check_int("n_cameras", self.n_cameras, _MIN_DRONES)
@@ -223,6 +224,8 @@ class WorldConfig:
         _check_int("steps", self.steps, 0)
         if self.takeoff_yaw not in TAKEOFF_YAWS:
             raise ValueError(f"WorldConfig.takeoff_yaw must be one of {TAKEOFF_YAWS}, got {self.takeoff_yaw!r}")
+        if self.camera_mount not in CAMERA_MOUNTS:
+            raise ValueError(f"WorldConfig.camera_mount must be one of {CAMERA_MOUNTS}, got {self.camera_mount!r}")
         wind = tuple(self.wind)
         if len(wind) != 3 or not all(isinstance(w, int | float) and math.isfinite(w) for w in wind):
             raise ValueError(f"WorldConfig.wind must be 3 finite numbers [N], got {self.wind!r}")
@@ -308,8 +311,10 @@ class AgentObservation:
         step: k.
         time: t = k dk [s].
         image: RGB uint8 (H, W, 3), row 0 at the top ("rendered" mode), else None.
-        projection: exact target projection ("projection" mode), else None.
-        camera_mounting: R_c, optical to body, (3, 3).
+        projection: the ideal detector's view of the target ("projection" mode), else None.
+        camera_mounting: R_bc(k), optical to body, (3, 3), rebuilt from ``mounting_quaternion``:
+            the camera mount's report at step k (constant R_c for a rigid mount).
+        mounting_quaternion: R_bc(k) as a quaternion (x, y, z, w), w >= 0 (what is published).
         odometry: position in the drone's odometry frame, attitude, velocities.
         neighbours: ``{j: r_ij}`` [m, ENU axes], vector from drone i to neighbour j.
     """
@@ -318,8 +323,9 @@ class AgentObservation:
     step: int
     time: float
     image: NDArray[np.uint8] | None
-    projection: TargetProjection | None
+    projection: TargetSilhouette | None
     camera_mounting: FloatArray
+    mounting_quaternion: FloatArray
     odometry: Odometry
     neighbours: dict[int, FloatArray]
 
@@ -614,8 +620,9 @@ class World:
             start_velocity = np.array([config.start_speed, 0.0, 0.0])
             target0 = self.trajectory.position[0]
             self.takeoff_points: dict[int, FloatArray] = {}
-            self.camera_mountings: dict[int, FloatArray] = {}
-            self.camera_mounting_quaternions: dict[int, FloatArray] = {}  # (x, y, z, w), optical to body
+            self.camera_mounts: dict[int, CameraMount] = {}
+            self.camera_mountings: dict[int, FloatArray] = {}  # R_c(0), optical to body
+            self.camera_mounting_quaternions: dict[int, FloatArray] = {}  # (x, y, z, w) of R_c(0)
             self._drones: dict[int, Quadrotor] = {}
             self._goals: dict[int, DroneGoal] = {}
             for i, start in zip(self.agent_ids, starts, strict=True):
@@ -624,11 +631,10 @@ class World:
                 state = drone.state()
                 self._drones[i] = drone
                 self.takeoff_points[i] = start.copy()
-                # R_c is defined by its quaternion, which is what a drone publishes (camera/mounting):
-                # an agent that rebuilds the matrix from it gets these exact numbers.
-                mounting_q = matrix_to_quat(mounting_rotation(state.rotation, state.position, target0))
-                self.camera_mounting_quaternions[i] = mounting_q
-                self.camera_mountings[i] = quat_to_matrix(mounting_q)
+                mount = CameraMount(config.camera_mount, state.rotation, state.position, target0)
+                self.camera_mounts[i] = mount
+                self.camera_mounting_quaternions[i] = mount.rigid_quaternion.copy()
+                self.camera_mountings[i] = mount.rigid_mounting.copy()
                 self._goals[i] = DroneGoal(
                     position=start_velocity * config.control_period,
                     velocity=start_velocity,
@@ -651,7 +657,7 @@ class World:
         self._step = 0
         self._observation: WorldObservation | None = None  # of the current step, images not included
         self._full_observation: WorldObservation | None = None  # the same with the images
-        self._poses: dict[int, tuple[FloatArray, FloatArray]] | None = None  # camera poses of the current step
+        self._poses: dict[int, tuple[FloatArray, MountReading]] | None = None  # camera poses of the current step
         self._images: dict[int, NDArray[np.uint8]] = {}  # images of the current step rendered so far
         self._submitted = False  # the pool renders the current step
         self._submit_render(eager=True)
@@ -724,14 +730,21 @@ class World:
         """Ground truth of the current step (renders nothing)."""
         return self.sense(images=False).ground_truth
 
-    def _camera_poses(self) -> dict[int, tuple[FloatArray, FloatArray]]:
-        """``{i: (camera centre [m, world], optical-to-world rotation)}`` of the current step (cached)."""
+    def _mount_readings(self) -> dict[int, tuple[FloatArray, MountReading]]:
+        """``{i: (camera centre [m, world], camera mount reading)}`` of the current step (cached).
+
+        The camera centre is the drone's centre of mass.
+        """
         if self._poses is None:
             self._poses = {}
             for i in self.agent_ids:
                 state = self._drones[i].state()
-                self._poses[i] = camera_pose(state.position, state.rotation, self.camera_mountings[i])
+                self._poses[i] = (state.position.copy(), self.camera_mounts[i].reading(state.rotation))
         return self._poses
+
+    def _camera_poses(self) -> dict[int, tuple[FloatArray, FloatArray]]:
+        """``{i: (camera centre [m, world], optical-to-world rotation)}`` of the current step (cached)."""
+        return {i: (eye, reading.camera_rotation) for i, (eye, reading) in self._mount_readings().items()}
 
     def scene_pose(self) -> ScenePose:
         """Target and drone poses of the current step as pybullet holds them (what a renderer needs)."""
@@ -819,23 +832,26 @@ class World:
         states = {i: d.state() for i, d in self._drones.items()}
         positions = {i: s.position for i, s in states.items()}
         target = self.trajectory.position[k].copy()
-        poses = self._camera_poses()
+        poses = self._mount_readings()
         agents: dict[int, AgentObservation] = {}
         cam_rotations = []
         for i in self.agent_ids:
             state = states[i]
-            eye, r_wc = poses[i]
+            eye, mount = poses[i]
+            r_wc = mount.camera_rotation
             cam_rotations.append(r_wc)
             projection = None
             if self.config.camera_mode != "rendered":
-                projection = project_target(target, eye, r_wc, self.camera)
+                projection = ideal_detection(target, self.config.target_size, eye, r_wc, self.camera.focal_px,
+                                             self.camera.image_size)
             agents[i] = AgentObservation(
                 agent_id=i,
                 step=k,
                 time=t,
                 image=None,
                 projection=projection,
-                camera_mounting=self.camera_mountings[i].copy(),
+                camera_mounting=mount.mounting.copy(),
+                mounting_quaternion=mount.mounting_quaternion.copy(),
                 odometry=odometry_from_state(state, self.takeoff_points[i], self._noise.drift(i)),
                 neighbours=proximity_readings(i, positions, self.neighbour_map[i], self._noise.proximity_noise(i)),
             )
