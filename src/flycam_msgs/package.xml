@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>flycam_msgs</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Interfaces of flycam: velocity shares, neighbour readings, goals, detections, lockstep acknowledgements and the ground-truth world state.</description>
   <maintainer email="maintainers@flycam.dev">flycam maintainers</maintainer>
   <license>Apache-2.0</license>

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>flycam_world</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>The simulated world of flycam: pybullet quadrotors with an on-board SE(3) controller, rendered cameras, proximity sensor, odometry, /clock and ground truth.</description>
   <maintainer email="maintainers@flycam.dev">flycam maintainers</maintainer>
   <license>Apache-2.0</license>

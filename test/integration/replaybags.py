@@ -93,7 +93,8 @@ def _write_mounting(writer: RunWriter, agent: int, mounting: np.ndarray) -> None
 
 
 def input_scenario(n: int, steps: int) -> Scenario:
-    return Scenario(n_cameras=n, camera_mode="projection", steps=steps)
+    """The made-up run's scenario: a camera fixed to a level body (one latched mounting per drone)."""
+    return Scenario(n_cameras=n, camera_mode="projection", steps=steps, camera_mount="rigid")
 
 
 def write_input_bag(path: Path, *, n: int, steps: int) -> Path:

@@ -24,11 +24,13 @@ from .runs import agent_outputs, run_formation
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
+# every camera mount: locked (the default: per-step mount reports), follow, rigid (one latched mounting)
 CASES = [
     ("lt", 6, "rendered", []),
-    ("st", 8, "projection", []),
+    ("st", 8, "projection", ["--mount", "follow", "--heading", "velocity"]),
     # fault injection: the same shares and images are lost in both (the draw depends on step and ids only)
-    ("t1", 6, "projection", ["--set", "steps=150", "--set", "share_loss=0.2", "--set", "image_loss=0.1"]),
+    ("t1", 6, "projection", ["--mount", "rigid", "--set", "steps=150", "--set", "share_loss=0.2",
+                             "--set", "image_loss=0.1"]),
 ]
 
 
@@ -38,6 +40,7 @@ def test_distributed_equals_reference(tmp_path: pathlib.Path, ros_env: dict[str,
     args = ["--scenario", preset, "--n", str(n), "--camera", camera, "--seed", "3", *extra]
     run_formation(tmp_path / "run", args, env=ros_env)
     scenario = load_scenario(tmp_path / "run" / "scenario.yaml")
+    assert scenario.camera_mount == (extra[extra.index("--mount") + 1] if "--mount" in extra else "locked")
     reference = run_reference(scenario)
     distributed = agent_outputs(tmp_path / "run" / "bag", n)
     assert distributed["goal_position"].shape[0] == len(reference.steps) == (scenario.steps or 200)

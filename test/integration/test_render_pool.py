@@ -72,7 +72,9 @@ def _parent(pid: int) -> int:
 
 @pytest.fixture(scope="module")
 def worlds() -> Iterator[tuple[World, World]]:
-    config = WorldConfig(n_cameras=6, steps=STEPS)
+    # rigid cameras swing with the random goals' tilts, so some of them see other drones (a locked one
+    # keeps looking at the target's start and never does)
+    config = WorldConfig(n_cameras=6, steps=STEPS, camera_mount="rigid")
     with World(config) as serial, World(config, render_workers=2) as pooled:
         yield serial, pooled
 

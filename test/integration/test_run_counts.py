@@ -3,7 +3,8 @@
 Counted from the bag by step (the step of a message is its header stamp / dk, the stamp of step k
 being exactly k dk): N images per step for every step, exactly one goal per drone per step (and
 its ``step`` field agrees with its stamp), one of every other per-step topic, one step ack per step,
-and one latched camera mounting per drone. Run on both world implementations: each must keep the
+and the camera mounting: one per drone and step for a stabilised mount (locked, the default), one
+latched per drone for a rigid camera. Run on both world implementations: each must keep the
 lockstep contract.
 """
 
@@ -15,7 +16,7 @@ import re
 
 import pytest
 
-from flycam_agent.scenario import load_scenario
+from flycam_agent.scenario import STABILISED_MOUNTS, load_scenario
 from flycam_tools.bag import CLOCK_TOPIC, expected_topics, iter_messages
 
 from .runs import run_formation
@@ -34,23 +35,25 @@ def _stamp_ns(topic: str, msg: object) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-@pytest.mark.parametrize("world", ["pybullet", "kinematic"])
-def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: dict[str, str], world: str) -> None:
+@pytest.mark.parametrize(("world", "mount"), [("pybullet", "locked"), ("kinematic", "rigid")])
+def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: dict[str, str], world: str,
+                                              mount: str) -> None:
     out = tmp_path / "run"
     run_formation(out, ["--world", world, "--scenario", "t1", "--n", str(N), "--camera", "rendered", "--lockstep",
-                        "--set", f"steps={STEPS}"], env=ros_env)
+                        "--mount", mount, "--set", f"steps={STEPS}"], env=ros_env)
     scenario = load_scenario(out / "scenario.yaml")
     assert (scenario.n_cameras, scenario.trajectory, scenario.camera_mode, scenario.lockstep) == (N, "T1", "rendered",
                                                                                                   True)
     per_step: dict[str, collections.Counter[int]] = collections.defaultdict(collections.Counter)
     images: collections.Counter[int] = collections.Counter()
     goals: collections.Counter[tuple[int, int]] = collections.Counter()
-    mountings: collections.Counter[int] = collections.Counter()
+    mountings: collections.Counter[tuple[int, int]] = collections.Counter()  # (stamp step, drone)
     for topic, _msgtype, record_ns, msg in iter_messages(out / "bag"):
         stamp = _stamp_ns(topic, msg)
         match = _DRONE_TOPIC.match(topic)
         if match and match.group(2) == MOUNTING_SUFFIX:
-            mountings[int(match.group(1))] += 1
+            assert stamp % NS_PER_STEP == 0, f"{topic}: stamp {stamp} ns is not a step time"
+            mountings[(stamp // NS_PER_STEP, int(match.group(1)))] += 1
             continue
         assert stamp % NS_PER_STEP == 0, f"{topic}: stamp {stamp} ns is not a step time"
         assert record_ns == stamp, f"{topic}: recorded at {record_ns} ns, stamped {stamp} ns"
@@ -72,6 +75,9 @@ def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: d
         counts = per_step.get(topic, collections.Counter())
         assert set(counts) == every_step and set(counts.values()) == {1}, f"{topic}: {dict(counts)}"
     assert set(per_step) == set(expected_topics(range(1, N + 1))), "the bag holds unexpected topics"
-    assert mountings == {i: 1 for i in range(1, N + 1)}
+    if scenario.camera_mount in STABILISED_MOUNTS:
+        assert mountings == {(k, i): 1 for k in every_step for i in range(1, N + 1)}
+    else:
+        assert mountings == {(0, i): 1 for i in range(1, N + 1)}
     print(f"{world}: {STEPS} steps x {N} drones, {sum(images.values())} images, {sum(goals.values())} goals, "
           f"{sum(sum(c.values()) for c in per_step.values())} per-step messages")

@@ -376,3 +376,26 @@ def test_kinematic_formation_follows_a_faster_target() -> None:
     centre_offset = positions.mean(axis=0)[:2] - target[:2]
     assert float(np.linalg.norm(centre_offset)) < 2.0
     assert np.allclose(positions[:, 2], A)
+
+
+def test_predict_uses_the_mount_report_of_the_step() -> None:
+    """A stabilised mount reports R_bc(k) with each step: the image axes of Eq. 4 come from the odometry
+    attitude times that report (not from the take-off mounting), so a tilted body behind a locked
+    gimbal pushes along the same ground directions as a level one."""
+    pos = start_positions()[0]
+    r_wc = look_at_optical(pos, np.zeros(3))
+    level = make_agent()
+    held = make_agent()
+    stale = make_agent()
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(0.2), -math.sin(0.2)], [0.0, math.sin(0.2), math.cos(0.2)]])
+    body = rot_z(0.4) @ tilt
+    seen = TargetDetection.from_projection(6.0, 8.0)
+    expected = level.predict(0, attitude_xyzw=LEVEL, detection=seen)
+    got = held.predict(0, attitude_xyzw=matrix_to_quat(body), detection=seen, camera_mounting=body.T @ r_wc)
+    wrong = stale.predict(0, attitude_xyzw=matrix_to_quat(body), detection=seen)  # the take-off mounting
+    np.testing.assert_allclose(got.h_x, expected.h_x, atol=1e-12)
+    np.testing.assert_allclose(got.h_y, expected.h_y, atol=1e-12)
+    np.testing.assert_allclose(got.predicted_velocity, expected.predicted_velocity, atol=1e-12)
+    assert np.linalg.norm(wrong.h_x - expected.h_x) > 0.3
+    with pytest.raises(ValueError, match="camera_mounting"):
+        make_agent().predict(0, attitude_xyzw=LEVEL, detection=seen, camera_mounting=2.0 * np.eye(3))

@@ -1,3 +1,3 @@
 """flycam analysis and batch tools."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -9,7 +9,8 @@ and writes one PNG per figure plus ``tables.md`` (the numbers behind them) into 
 A cached result is found by its key (:func:`flycam_tools.sweep.cache_key`) or, failing that, by content:
 a stored result whose scenario equals the wanted one on every stored key, the wanted scenario's other
 keys being at their defaults (fields added to :class:`~flycam_agent.scenario.Scenario` later with
-defaults that keep the behaviour, so older results stay usable). Figures whose runs are missing are
+defaults that keep the behaviour, so older results stay usable), stored by the same flycam version
+(a new version may change the models). Figures whose runs are missing are
 drawn from the runs that are there, with a note (``--no-run``; a sweep with none is skipped). The wall
 time is printed at the end.
 """
@@ -31,6 +32,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+import flycam_tools
 from flycam_agent.scenario import Scenario
 from flycam_tools.errors import FlycamError
 from flycam_tools.sweep import DEFAULT_CACHE, Sweep, cache_key, load_sweep, run_sweep, sweep_file
@@ -77,10 +79,13 @@ class ResultIndex:
             self._stored = []
             for path in sorted(self._cache.glob("*.json")):
                 try:
-                    scenario = json.loads(path.read_text(encoding="utf-8")).get("scenario")
+                    stored = json.loads(path.read_text(encoding="utf-8"))
                 except (OSError, json.JSONDecodeError):
                     continue
-                if isinstance(scenario, dict):
+                scenario = stored.get("scenario") if isinstance(stored, dict) else None
+                # results of another flycam version may come from other models (e.g. the camera
+                # mount before 0.2.0): only the exact key finds those, never the content lookup
+                if isinstance(scenario, dict) and stored.get("version") == flycam_tools.__version__:
                     self._stored.append((scenario, path))
         return self._stored
 

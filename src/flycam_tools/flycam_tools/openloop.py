@@ -7,11 +7,12 @@ outputs are compared, field by field and exactly, with the recorded ones:
 1. The scenario YAML stored in the bag (``flycam.scenario``) is resolved with the overrides and
    written to ``DIR/scenario.yaml``; every agent reads it (``--params-file``), logs to
    ``DIR/logs/fc<i>.log``.
-2. The recorded camera mountings go out once, latched. The replay then waits (facts, not
+2. A rigid camera's recorded mounting goes out once, latched (a stabilised mount's comes with
+   every step, as recorded, with the other inputs of the step). The replay then waits (facts, not
    sleeps) for every agent's ``/flycam/ready``, for each of its input publishers to be matched
    and for each agent output it listens to to have its publisher.
-3. Lockstep, step by step: the recorded /clock of step k, then per drone its image (or
-   projection), camera info, odometry and neighbour readings of step k, as recorded (CDR
+3. Lockstep, step by step: the recorded /clock of step k, then per drone its camera mounting (a
+   stabilised mount), image (or projection), camera info, odometry and neighbour readings of step k, as recorded (CDR
    bytes). The agents talk to each other live: their velocity shares are theirs, not the
    bag's. The replay waits until it holds all four outputs of every agent for step k
    (``velocity/predicted``, ``velocity/consensus``, ``detection``, ``goal``), compares them with
@@ -54,7 +55,7 @@ from sensor_msgs.msg import CameraInfo, Image
 import flycam_tools
 from flycam_agent import ros_io
 from flycam_agent.ros_io import drone_topic
-from flycam_agent.scenario import Scenario, ScenarioError, load_scenario, scenario_to_yaml
+from flycam_agent.scenario import STABILISED_MOUNTS, Scenario, ScenarioError, load_scenario, scenario_to_yaml
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare
 from flycam_tools.bag import CLOCK_TOPIC, NS_PER_S, SCENARIO_KEY, RunWriter, flycam_typestore
 from flycam_tools.compare import Difference, first_difference, format_value
@@ -237,19 +238,23 @@ class _OpenLoop:
         self.period_ns = round(scenario.control_period * NS_PER_S)
         rendered = scenario.camera_mode == "rendered"
         self.camera_suffix = ros_io.IMAGE if rendered else ros_io.PROJECTION
+        self.stabilised = scenario.camera_mount in STABILISED_MOUNTS
         inputs: list[tuple[str, type]] = [
             (self.camera_suffix, Image if rendered else Detection), (ros_io.CAMERA_INFO, CameraInfo),
             (ros_io.ODOM, Odometry), (ros_io.NEIGHBOURS, NeighbourReadings),
         ]
-        self.input_suffixes = tuple(s for s, _ in inputs)
-        self.inputs = {
-            drone_topic(i, suffix): node.create_publisher(cls, drone_topic(i, suffix), ros_io.STREAM_QOS)
-            for i in self.ids for suffix, cls in inputs
-        }
         self.mounting = {
             i: node.create_publisher(TransformStamped, drone_topic(i, ros_io.MOUNTING), ros_io.LATCHED_QOS)
             for i in self.ids
         }
+        self.inputs = {
+            drone_topic(i, suffix): node.create_publisher(cls, drone_topic(i, suffix), ros_io.STREAM_QOS)
+            for i in self.ids for suffix, cls in inputs
+        }
+        if self.stabilised:  # the mount's report is a per-step input, first of its step
+            inputs.insert(0, (ros_io.MOUNTING, TransformStamped))
+            self.inputs.update({drone_topic(i, ros_io.MOUNTING): self.mounting[i] for i in self.ids})
+        self.input_suffixes = tuple(s for s, _ in inputs)
         self.clock = node.create_publisher(Clock, CLOCK_TOPIC, ros_io.STREAM_QOS)
         self.received: dict[tuple[int, str], dict[int, bytes]] = {
             (i, suffix): {} for i in self.ids for suffix, _ in AGENT_OUTPUTS
@@ -325,8 +330,9 @@ class _OpenLoop:
         return handler
 
     def wait_ready(self, mountings: dict[int, BagMessage]) -> None:
-        for i in self.ids:
-            self.mounting[i].publish(mountings[i].data)
+        if not self.stabilised:  # a rigid camera's mounting, once
+            for i in self.ids:
+                self.mounting[i].publish(mountings[i].data)
         names = {f"fc{i}" for i in self.ids}
 
         def done() -> bool:
@@ -445,9 +451,10 @@ def open_loop(node: Node, bag: str | os.PathLike[str], options: OpenLoopOptions)
         if options.record is not None:
             writer = RunWriter(options.record, scenario_yaml=scenario_to_yaml(scenario),
                                version=str(getattr(flycam_tools, "__version__", "unknown"))).open()
-            for message in mountings.values():
-                writer.write_raw(message.topic, message.msgtype, message.data, timestamp_ns=message.timestamp_ns)
-        mounting_topics = {m.topic for m in mountings.values()}
+            if not loop.stabilised:
+                for message in mountings.values():
+                    writer.write_raw(message.topic, message.msgtype, message.data, timestamp_ns=message.timestamp_ns)
+        mounting_topics = set() if loop.stabilised else {m.topic for m in mountings.values()}
         outputs = {drone_topic(i, s) for i in loop.ids for s, _ in AGENT_OUTPUTS}
         wanted = [t for t in types if t not in mounting_topics] if writer is not None else sorted(
             {t for t in types if t in outputs or t == CLOCK_TOPIC or t in loop.inputs})

@@ -119,6 +119,7 @@ def _run_one(scenario_values: dict[str, Any], target: str) -> str:
     arrays = run_reference(scenario)
     summary = summarise(arrays.ground_truth_series(), arrays.detection_series())
     summary["scenario"] = scenario.as_dict()
+    summary["version"] = flycam_tools.__version__
     path = pathlib.Path(target)
     tmp = path.with_name(path.name + f".{os.getpid()}.partial")
     tmp.write_text(json.dumps(summary) + "\n", encoding="utf-8")
