@@ -101,9 +101,9 @@ def test_locked_mount_keeps_the_image_axes_on_the_ground_while_the_body_tilts() 
 def test_unknown_mount_is_a_one_line_error() -> None:
     with pytest.raises(ValueError, match="camera mount must be one of"):
         CameraMount("gimbal", np.eye(3), EYE, TARGET)
-    with pytest.raises(ValueError, match="WorldConfig.camera_mount must be one of"):
+    with pytest.raises(ValueError, match=r"WorldConfig\.camera_mount must be one of"):
         WorldConfig(camera_mount="gimbal")
-    with pytest.raises(ValueError, match="KinematicConfig.camera_mount must be one of"):
+    with pytest.raises(ValueError, match=r"KinematicConfig\.camera_mount must be one of"):
         KinematicConfig(camera_mount="gimbal")
 
 
