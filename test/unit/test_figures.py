@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+import flycam_tools
 from flycam_agent.core.agent import AgentConfig, FlyingCamera
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.core.extensions import (
@@ -79,6 +80,7 @@ def test_make_figures_writes_every_png_and_the_tables(synthetic_cache: pathlib.P
     assert names == sorted([
         "fig4_ratio_t1_t2.png", "fig5_alpha.png", "fig6_tau.png", "fig7_noise.png", "fig9_speed.png",
         "fig_beyond_heading.png", "fig_beyond_schedule.png", "fig_beyond_schedule_speed.png", "fig_beyond_lost.png",
+        "fig_mount_heading.png",
     ])
     for path in paths:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -86,15 +88,19 @@ def test_make_figures_writes_every_png_and_the_tables(synthetic_cache: pathlib.P
     tables = (tmp_path / "tables.md").read_text(encoding="utf-8")
     for name in figures.FIGURES:
         assert f"## {name}" in tables
-    # fig4 has one table row per run of its sweep (16) below the header and rule.
+    # fig4 has one table row per run of its sweeps (8 projection, 4 rendered) below the header and rule
     fig4 = tables.split("## fig4")[1].split("## ")[0]
-    assert sum(1 for line in fig4.splitlines() if line.startswith("| T")) == 16
+    assert sum(1 for line in fig4.splitlines() if line.startswith("| T")) == 12
+    assert sum(1 for line in fig4.splitlines() if "| rendered |" in line) == 4
+    # the mount x heading table: one row per run (4 trajectories x 3 mounts x 3 headings)
+    mounts = tables.split("## mount_heading")[1].split("## ")[0]
+    assert sum(1 for line in mounts.splitlines() if line.startswith(("| LT", "| ST", "| T1", "| T2"))) == 36
 
 
 def test_missing_runs_are_skipped_without_running(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
     paths = figures.make_figures(cache=tmp_path / "empty", out=tmp_path / "out", run=False, only=["fig5"])
     assert paths == []
-    assert "fig5_alpha: none of its 32 runs is in" in capsys.readouterr().err
+    assert "fig5_alpha: none of its 64 runs is in" in capsys.readouterr().err
     assert not (tmp_path / "out" / "tables.md").exists()
 
 
@@ -136,13 +142,17 @@ def test_result_index_matches_older_results_by_content(tmp_path: pathlib.Path) -
     scenario = Scenario(trajectory="ST", n_cameras=8, camera_mode="projection")
     stored = scenario.as_dict()
     del stored["gain_schedule"]  # a result written before this field existed
-    (tmp_path / "old.json").write_text(json.dumps({"scenario": stored}), encoding="utf-8")
+    (tmp_path / "old.json").write_text(json.dumps({"scenario": stored, "version": flycam_tools.__version__}),
+                                       encoding="utf-8")
     index = figures.ResultIndex(tmp_path)
     assert index.find(scenario) == tmp_path / "old.json"
     # a non-default value of the missing key must not match the old result
     assert index.find(scenario.replace(gain_schedule="drift")) is None
     # nor may a stored value that differs
     assert index.find(scenario.replace(n_cameras=6)) is None
+    # nor a result of another flycam version (its models may differ: the camera mount before 0.2.0)
+    (tmp_path / "old.json").write_text(json.dumps({"scenario": stored, "version": "0.1.0"}), encoding="utf-8")
+    assert figures.ResultIndex(tmp_path).find(scenario) is None
 
 
 # ----------------------------------------------------------------------------- helpers

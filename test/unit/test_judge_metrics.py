@@ -304,3 +304,43 @@ def test_ground_truth_series_validation() -> None:
         GroundTruthSeries(**{**vars(gt), "agent_ids": np.array([1, 1, 2, 3])})
     with pytest.raises(ValueError, match=r"width .* got 0"):
         GroundTruthSeries(**{**vars(gt), "width": 0})
+
+
+def test_turn_steps_finds_a_constant_rate_turn_and_ignores_wiggles() -> None:
+    from flycam_tools.metrics import turn_steps
+
+    dk = 0.04
+    k = np.arange(1000)
+    heading = np.zeros(1000)
+    heading[300:500] = np.radians(10.0) * (k[300:500] - 300) * dk  # 10 deg/s for 8 s, then straight
+    heading[500:] = heading[499]
+    wiggle = np.radians(3.0) * np.sin(2 * np.pi * k * dk / 0.8)  # +-3 deg at 1.25 Hz: never a turn
+    velocity = np.column_stack([np.cos(heading + wiggle), np.sin(heading + wiggle), np.zeros(1000)]) * 3.0
+    mask = turn_steps(velocity, dk)
+    assert not mask[:250].any() and not mask[560:].any()
+    assert mask[320:480].all()
+    still = np.zeros((50, 3))
+    assert not turn_steps(still, dk).any()  # no heading without motion
+    with pytest.raises(ValueError, match="target_velocity"):
+        turn_steps(np.zeros(5), dk)
+
+
+def test_turn_response_counts_dips_and_their_recovery() -> None:
+    from flycam_tools.metrics import turn_response
+
+    ratio = np.ones(100)
+    turning = np.zeros(100, dtype=bool)
+    turning[20:40] = True  # a turn with a dip that recovers 5 steps after the turn ends
+    ratio[30:45] = 0.5
+    turning[60:70] = True  # a turn without a dip
+    out = turn_response(ratio, turning)
+    assert out["turns"] == 2 and out["turns_with_dip"] == 1
+    assert out["recovery_steps_max"] == 5
+    assert out["ratio_in_turns"] == pytest.approx((20 + 10 - 10 * 0.5) / 30)
+    assert out["ratio_outside_turns"] == pytest.approx((70 - 5 * 0.5) / 70)
+    never = ratio.copy()
+    never[30:] = 0.5
+    assert turn_response(never, turning)["recovery_steps_max"] is None
+    assert turn_response(np.ones(10), np.zeros(10, dtype=bool))["ratio_in_turns"] is None
+    with pytest.raises(ValueError, match="differ in length"):
+        turn_response(np.ones(3), np.zeros(4, dtype=bool))

@@ -35,7 +35,9 @@ from matplotlib.figure import Figure
 import flycam_tools
 from flycam_agent.scenario import Scenario
 from flycam_tools.errors import FlycamError
+from flycam_tools.metrics import turn_response, turn_steps
 from flycam_tools.sweep import DEFAULT_CACHE, Sweep, cache_key, load_sweep, run_sweep, sweep_file
+from flycam_world.core.trajectories import load_trajectory
 
 __all__ = [
     "FIGURES",
@@ -57,6 +59,7 @@ SMOOTH_MIN_STEPS = 400  # series longer than this are drawn smoothed (the raw 1/
 N_COLOURS = {6: "tab:blue", 8: "tab:orange", 10: "tab:green", 12: "tab:red"}
 HEADINGS = ("goal", "velocity", "hold")
 HEADING_MARKERS = {"goal": "o", "velocity": "s", "hold": "^"}
+HEADING_COLOURS = {"goal": "tab:blue", "velocity": "tab:orange", "hold": "tab:green"}
 SPEED_COLOURS = {0.0: "cyan", 0.5: "black", 1.0: "green", 2.0: "gold", 3.0: "tab:orange", 4.0: "magenta",
                  5.0: "tab:blue"}
 """Start speed [m/s] -> colour, after the paper's Fig. 9 legend (cyan 0, dotted black 0.5, green 1, magenta 4,
@@ -246,30 +249,96 @@ def _table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
 
 # ----------------------------------------------------------------------------------------------- figures
 def fig4(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
-    """Paper Fig. 4: view ratio over time on T1 and T2 per N; one row per heading mode."""
+    """Paper Fig. 4: view ratio over time on T1 and T2 per N (projection), the rendered runs over them,
+    the target's turns shaded; the table compares the ratio in and out of the turns."""
     res = results["fig4_ratio_t1_t2"]
-    headings = res.values("heading_mode")
+    rendered = results.get("t1_t2")
     trajectories = res.values("trajectory")
-    fig, axes = _figure(len(headings), len(trajectories))
+    fig, axes = _figure(1, len(trajectories))
     table = []
-    for r, heading in enumerate(headings):
-        for c, traj in enumerate(trajectories):
-            ax = axes[r, c]
-            for grid, result in res.select(heading_mode=heading, trajectory=traj):
-                n = grid["n_cameras"]
-                ratio = result["series"]["view_ratio"]
-                y = moving_mean(ratio, SMOOTH_STEPS) if len(ratio) > SMOOTH_MIN_STEPS else np.asarray(ratio)
-                ax.plot(result["series"]["step"], y, color=N_COLOURS.get(n), lw=1.0,
-                        label=f"N={n} (mean {result['view_ratio_mean']:.2f})")
-                table.append((traj, heading, n, result["view_ratio_mean"], result["view_ratio_min"],
-                              result["first_step_below_one"], result["centre_distance_mean"]))
-            _ratio_axes(ax, "time step k")
-            ax.set_title(f"{traj}, heading {heading}: view ratio ({SMOOTH_STEPS}-step mean)", fontsize="medium")
-            ax.legend(fontsize="small", loc="upper right")
-    fig.suptitle("Fig. 4: ratio of cameras viewing the target over time (projection camera)")
-    text = _table(("trajectory", "heading", "N", "mean ratio", "min ratio", "first step < 1",
-                   "mean centre-target distance [m]"), table)
+    for c, traj in enumerate(trajectories):
+        ax = axes[0, c]
+        turning: np.ndarray | None = None
+        runs = [("projection", grid, result) for grid, result in res.select(trajectory=traj)]
+        runs += [("rendered", grid, result) for grid, result in rendered.select(trajectory=traj)] if rendered else []
+        for camera, grid, result in runs:
+            n = grid["n_cameras"]
+            ratio = result["series"]["view_ratio"]
+            steps = result["series"]["step"]
+            turning = _turns(result)
+            y = moving_mean(ratio, SMOOTH_STEPS) if len(ratio) > SMOOTH_MIN_STEPS else np.asarray(ratio)
+            mean = result["view_ratio_mean"]
+            if camera == "projection":
+                ax.plot(steps, y, color=N_COLOURS.get(n), lw=1.0, label=f"N={n} (mean {mean:.2f})")
+            else:
+                ax.plot(steps, y, color="black", lw=0.8, ls="--", label=f"N={n} rendered ({mean:.2f})")
+            turns = turn_response(ratio, turning)
+            table.append((traj, n, camera, result["view_ratio_mean"], result["view_ratio_min"],
+                          turns["ratio_in_turns"], turns["ratio_outside_turns"],
+                          f"{turns['turns_with_dip']} of {turns['turns']}", turns["recovery_steps_max"],
+                          result["first_step_below_one"]))
+        if turning is not None:
+            _shade(ax, turning, "target turning")
+        _ratio_axes(ax, "time step k")
+        ax.set_title(f"({'ab'[c] if c < 2 else c}) {traj}: view ratio ({SMOOTH_STEPS}-step mean)", fontsize="medium")
+        ax.legend(fontsize="small", loc="lower left")
+    fig.suptitle("Fig. 4: ratio of cameras viewing the target over time (goal heading, locked mount; "
+                 "projection camera, dashed: rendered)")
+    text = _table(("trajectory", "N", "camera", "mean ratio", "min ratio", "mean in turns", "mean outside turns",
+                   "turns with a dip", "max steps to recover after a turn", "first step < 1"), table)
     return [_save(fig, out / "fig4_ratio_t1_t2.png")], text
+
+
+def _turns(result: Mapping[str, Any]) -> np.ndarray:
+    """The target's turn mask (metrics.turn_steps) over the steps of a stored result."""
+    scenario = result["scenario"]
+    trajectory = load_trajectory(str(scenario["trajectory"]))
+    steps = np.asarray(result["series"]["step"], dtype=int)
+    return turn_steps(trajectory.velocity[steps], float(scenario["control_period"]))
+
+
+def _shade(ax: Axes, mask: np.ndarray, label: str) -> None:
+    """Grey spans over the runs of True in ``mask`` (index = step)."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    for i, (start, end) in enumerate(zip(edges[::2], edges[1::2], strict=True)):
+        ax.axvspan(start, end, color="grey", alpha=0.2, label=label if i == 0 else None)
+
+
+def mount_heading(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Camera mount x heading mode: mean (bar) and minimum (marker) view ratio on each trajectory."""
+    res = results["mount_heading"]
+    trajectories = res.values("trajectory")
+    mounts = res.values("camera_mount")
+    headings = res.values("heading_mode")
+    fig, axes = _figure(1, len(trajectories))
+    width = 0.8 / max(1, len(headings))
+    table = []
+    for c, traj in enumerate(trajectories):
+        ax = axes[0, c]
+        for h, heading in enumerate(headings):
+            xs, means, mins = [], [], []
+            for m, mount in enumerate(mounts):
+                for _, result in res.select(trajectory=traj, camera_mount=mount, heading_mode=heading):
+                    xs.append(m + (h - (len(headings) - 1) / 2) * width)
+                    means.append(result["view_ratio_mean"])
+                    mins.append(result["view_ratio_min"])
+                    table.append((traj, mount, heading, result["n_cameras"], result["view_ratio_mean"],
+                                  result["view_ratio_min"], result["first_step_below_one"],
+                                  result["centre_distance_mean"]))
+            colour = HEADING_COLOURS.get(heading)
+            ax.bar(xs, means, width=width * 0.95, color=colour, label=f"{heading}: mean")
+            ax.plot(xs, mins, linestyle="none", marker=HEADING_MARKERS.get(heading, "o"), color="black", ms=6,
+                    mfc="white", label=f"{heading}: min")
+        ax.set_xticks(range(len(mounts)), list(mounts))
+        _ratio_axes(ax, "camera mount")
+        ax.set_title(f"{traj}", fontsize="medium")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=len(headings) * 2, fontsize="small")
+    fig.suptitle("Camera mount x heading mode (SPEC 2, 4): mean (bars) and minimum (markers) view ratio, "
+                 f"N = {res.rows[0][1]['n_cameras'] if res.rows else '?'}, projection camera")
+    header = ("trajectory", "mount", "heading", "N", "mean ratio", "min ratio", "first step < 1",
+              "mean centre-target distance [m]")
+    return [_save(fig, out / "fig_mount_heading.png")], _table(header, table)
 
 
 def _sensitivity(
@@ -302,14 +371,14 @@ def _sensitivity(
 def fig5(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
     """Paper Fig. 5: mean and minimum view ratio against alpha (Eq. 4)."""
     return _sensitivity(results["fig5_alpha"], "alpha", "alpha (Eq. 4) [m/s per step]",
-                        "Fig. 5: sensitivity to alpha (heading hold, projection camera)",
+                        "Fig. 5: sensitivity to alpha (goal heading, locked mount, projection camera)",
                         out / "fig5_alpha.png", log_x=True)
 
 
 def fig6(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
     """Paper Fig. 6: mean and minimum view ratio against tau_a (Eq. 3)."""
     return _sensitivity(results["fig6_tau"], "tau_a", "tau_a (Eq. 3) [steps]",
-                        "Fig. 6: sensitivity to tau_a (heading hold, projection camera)",
+                        "Fig. 6: sensitivity to tau_a (goal heading, locked mount, projection camera)",
                         out / "fig6_tau.png", log_x=True)
 
 
@@ -341,8 +410,8 @@ def fig7(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathli
             _ratio_axes(ax, xlabel)
             ax.set_title(f"({next(letters)}) {traj}, N = 6", fontsize="medium")
             ax.legend(fontsize="small")
-    fig.suptitle("Fig. 7: detection noise p_n (top row) and missed detections p_m (bottom row), heading hold, "
-                 "projection camera")
+    fig.suptitle("Fig. 7: detection noise p_n (top row) and missed detections p_m (bottom row), goal heading, "
+                 "locked mount, projection camera")
     header = ("trajectory", "parameter", "value", "mean ratio (seed mean)", "seed min", "seed max", "min ratio")
     return [_save(fig, out / "fig7_noise.png")], _table(header, table)
 
@@ -388,15 +457,15 @@ def _speed_table(results: Iterable[Results], **fixed: Any) -> str:
 def fig9(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
     """Paper Fig. 9: mean formation speed over time for start speeds 0 .. 5 m/s, N = 6 and 10."""
     both = [results[name] for name in ("fig9_speed_short", "fig9_speed_long") if name in results]
-    paths = _speed_panels(both, "Fig. 9: formation speed for start speeds 0-5 m/s (heading hold; T1, T2: first "
-                          "1000 steps)", out / "fig9_speed.png")
+    paths = _speed_panels(both, "Fig. 9: formation speed for start speeds 0-5 m/s (goal heading, locked mount; "
+                          "T1, T2: first 1000 steps)", out / "fig9_speed.png")
     return paths, _speed_table(both)
 
 
 def beyond_heading(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
     """Beyond (a) and the projection check: mean ratio per heading mode on LT/ST; rendered runs overlaid."""
     proj = results["beyond_heading"]
-    rendered = results.get("claim_lt_st") or results.get("beyond_rendered_check")
+    rendered = results.get("claim_lt_st")
     trajectories = proj.values("trajectory")
     fig, axes = _figure(1, len(trajectories))
     table = []
@@ -458,9 +527,9 @@ def beyond_schedule(results: Mapping[str, Results], out: pathlib.Path) -> tuple[
         ax.set_ylabel("mean ratio of cameras viewing the target")
         ax.set_title(f"{traj}: paper's M (solid) vs drift schedule (dashed)", fontsize="medium")
         ax.legend(fontsize="x-small", loc="lower left")
-    fig.suptitle("Multi-phase mapping (gain schedule, alpha 0.05 -> max 0.1) against start speed (heading hold)")
+    fig.suptitle("Multi-phase mapping (gain schedule, alpha 0.05 -> max 0.1) against start speed (goal heading)")
     paths = [_save(fig, out / "fig_beyond_schedule.png")]
-    paths += _speed_panels(both, "Formation speed with the drift gain schedule (heading hold)",
+    paths += _speed_panels(both, "Formation speed with the drift gain schedule (goal heading)",
                            out / "fig_beyond_schedule_speed.png", gain_schedule="drift")
     header = ("trajectory", "N", "start speed [m/s]", "schedule", "mean ratio", "min ratio",
               "mean formation speed [m/s]", "mean target speed [m/s]")
@@ -493,7 +562,7 @@ def beyond_lost(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list
             ax.set_title(f"{traj}: {who} blind for {length} steps", fontsize="medium")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=5, fontsize="small")
-    fig.suptitle("Forced loss of the target (p_m = 1 from step 50), heading hold: paper (solid) vs lost-target "
+    fig.suptitle("Forced loss of the target (p_m = 1 from step 50), goal heading: paper (solid) vs lost-target "
                  "memory (dashed)")
     header = ("trajectory", "blind agents", "N", "blackout [steps]", "lost strategy", "min ratio from the start",
               "steps to recover after the blackout", "mean ratio")
@@ -503,12 +572,13 @@ def beyond_lost(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list
 FigureMaker = Callable[[Mapping[str, Results], pathlib.Path], tuple[list[pathlib.Path], str]]
 
 FIGURES: dict[str, tuple[tuple[str, ...], FigureMaker]] = {
-    "fig4": (("fig4_ratio_t1_t2",), fig4),
+    "fig4": (("fig4_ratio_t1_t2", "t1_t2"), fig4),
     "fig5": (("fig5_alpha",), fig5),
     "fig6": (("fig6_tau",), fig6),
     "fig7": (("fig7_noise", "fig7_miss"), fig7),
     "fig9": (("fig9_speed_short", "fig9_speed_long"), fig9),
-    "beyond_heading": (("beyond_heading", "beyond_rendered_check", "claim_lt_st"), beyond_heading),
+    "beyond_heading": (("beyond_heading", "claim_lt_st"), beyond_heading),
+    "mount_heading": (("mount_heading",), mount_heading),
     "beyond_schedule": (("beyond_schedule_short", "beyond_schedule_long", "fig9_speed_short", "fig9_speed_long"),
                         beyond_schedule),
     "beyond_lost": (("beyond_lost",), beyond_lost),
@@ -516,10 +586,10 @@ FIGURES: dict[str, tuple[tuple[str, ...], FigureMaker]] = {
 """Figure name -> (the shipped sweeps it reads, the function drawing it). A figure is drawn when its first
 sweep has results; the other sweeps add to it when they have."""
 
-OPTIONAL = frozenset({"beyond_rendered_check", "claim_lt_st"})
-"""Sweeps a figure can do without (the rendered runs of the projection check)."""
-CACHED_ONLY = frozenset({"claim_lt_st"})
-"""Sweeps only read from the cache, never run by flycam-figures (claim_lt_st: 24 rendered runs, run on its own)."""
+OPTIONAL = frozenset({"claim_lt_st", "t1_t2"})
+"""Sweeps a figure can do without (the rendered runs over the projection ones)."""
+CACHED_ONLY: frozenset[str] = frozenset()
+"""Sweeps only read from the cache, never run by flycam-figures (none: every sweep is part of ``make figures``)."""
 
 
 def make_figures(

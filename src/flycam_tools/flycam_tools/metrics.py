@@ -54,6 +54,8 @@ __all__ = [
     "ring_pairs",
     "summarise",
     "target_visible",
+    "turn_response",
+    "turn_steps",
     "view_ratio",
 ]
 
@@ -349,6 +351,80 @@ def first_step_below(steps: IntArray, ratio: FloatArray, threshold: float = FULL
     """First step number whose ratio is below ``threshold``, or None if there is none."""
     below = np.flatnonzero(np.asarray(ratio) < threshold)
     return int(np.asarray(steps)[below[0]]) if below.size else None
+
+
+TURN_RATE_MIN_DEG_S = 5.0
+"""A target turning faster than this [deg/s] (4 s moving mean of its heading rate) is in a turn."""
+TURN_SMOOTH_STEPS = 100
+"""Moving-mean window [steps] of the heading rate (4 s at dk = 0.04 s: wiggles average out)."""
+TURN_MIN_STEPS = 50
+"""A turn lasts at least this many steps (2 s); shorter runs of fast heading change are wiggles."""
+
+
+def turn_steps(target_velocity: FloatArray, control_period: float,
+               rate_min_deg_s: float = TURN_RATE_MIN_DEG_S) -> NDArray[np.bool_]:
+    """(K,) mask of the steps at which the target turns (Fig. 4's "turns").
+
+    The heading is ``atan2(v_y, v_x)`` of the target velocity [m/s, world] (unwrapped); its rate
+    [deg/s] is smoothed by a centred moving mean over :data:`TURN_SMOOTH_STEPS` steps and
+    compared with ``rate_min_deg_s``; runs shorter than :data:`TURN_MIN_STEPS` are dropped. A
+    target slower than 1 cm/s has no heading (not turning).
+    """
+    v = np.asarray(target_velocity, dtype=float)
+    if v.ndim != 2 or v.shape[1] < 2:
+        raise ValueError(f"target_velocity must be (K, 2 or 3) [m/s], got shape {v.shape}")
+    moving = np.hypot(v[:, 0], v[:, 1]) > 0.01
+    if v.shape[0] < 2:
+        return np.zeros(v.shape[0], dtype=bool)
+    heading = np.unwrap(np.arctan2(v[:, 1], v[:, 0]))
+    rate = np.degrees(np.gradient(heading, control_period))
+    kernel = np.ones(TURN_SMOOTH_STEPS)
+    first = (TURN_SMOOTH_STEPS - 1) // 2  # centred window, shorter at the ends (any K)
+    total = np.convolve(rate, kernel)[first: first + rate.size]
+    count = np.convolve(np.ones_like(rate), kernel)[first: first + rate.size]
+    smooth = total / count
+    mask = (np.abs(smooth) > rate_min_deg_s) & moving
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    for start, end in zip(edges[::2], edges[1::2], strict=True):
+        if end - start < TURN_MIN_STEPS:
+            mask[start:end] = False
+    return np.asarray(mask)
+
+
+def turn_response(ratio: Sequence[float], turning: NDArray[np.bool_]) -> dict[str, float | int | None]:
+    """How the view ratio behaves in and out of the target's turns (paper Fig. 4: "dips at the turns").
+
+    Returns the mean ratio over the turn steps and over the others (None when there are none), the
+    number of turns (runs of consecutive turn steps), how many of them the ratio dipped in (fell
+    below its value at the turn's start), and the steps after each such dip until the ratio is back
+    at that value (the longest; None if some dip never recovers by the end of the run).
+    """
+    r = np.asarray(ratio, dtype=float)
+    mask = np.asarray(turning, dtype=bool)
+    if r.shape != mask.shape:
+        raise ValueError(f"ratio and turn mask differ in length: {r.shape} vs {mask.shape}")
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    turns = list(zip(edges[::2], edges[1::2], strict=True))
+    dips = 0
+    recovery: int | None = 0
+    for start, end in turns:
+        before = r[start]
+        if np.all(r[start:end] >= before):
+            continue
+        dips += 1
+        low = start + int(np.argmin(r[start:end]))
+        back = np.flatnonzero(r[low:] >= before)
+        if back.size == 0:
+            recovery = None
+        elif recovery is not None:
+            recovery = max(recovery, int(low + back[0] - end) if low + back[0] > end else 0)
+    return {
+        "ratio_in_turns": float(r[mask].mean()) if mask.any() else None,
+        "ratio_outside_turns": float(r[~mask].mean()) if (~mask).any() else None,
+        "turns": len(turns),
+        "turns_with_dip": dips,
+        "recovery_steps_max": recovery if dips else 0,
+    }
 
 
 def _scalar(value: float | np.floating[Any]) -> float | None:

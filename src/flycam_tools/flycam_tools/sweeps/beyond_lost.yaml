@@ -1,13 +1,12 @@
 # Beyond the paper (c): forced loss of the detections (p_m = 1) for 25, 50 or 100 steps from
 # step 50, of every agent (blackout_agents 0) or of agents 1..3, on LT and ST (where the paper's
-# method with heading hold keeps ratio 1.0 without the loss), with the paper's behaviour (keep
-# v_i(k-1)) and with the lost-target memory (keep pushing where the target was last seen).
-# N = 6 and 10, hold, projection camera, the whole 200 steps.
+# method keeps ratio 1.0 without the loss), with the paper's behaviour (keep v_i(k-1)) and with
+# the lost-target memory (keep pushing where the target was last seen). N = 6 and 10, the
+# paper's setting (goal heading, locked mount), projection camera, the whole 200 steps.
 name: beyond_lost
 scenario: lt
 set:
   camera_mode: projection
-  heading_mode: hold
   blackout_start: 50
 grid:
   trajectory: [LT, ST]

@@ -4,7 +4,6 @@ name: beyond_schedule_long
 scenario: t1
 set:
   camera_mode: projection
-  heading_mode: hold
   gain_alpha_max: 0.1
   steps: 1000
 grid:

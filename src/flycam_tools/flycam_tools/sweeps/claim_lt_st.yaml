@@ -1,5 +1,6 @@
 # The paper's claim (Sec. VI): LT and ST give view ratio 1.0 at every step for N = 6, 8, 10, 12,
-# default parameters, measured for each heading mode (SPEC 4) with rendered cameras.
+# default parameters (locked camera mount), rendered cameras; measured for each heading mode
+# (SPEC 4): goal (the paper's Eq. 10), velocity and hold.
 name: claim_lt_st
 scenario: lt
 set:

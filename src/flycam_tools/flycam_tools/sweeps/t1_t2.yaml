@@ -1,5 +1,5 @@
-# T1 and T2 (our reconstructions, docs/TRAJECTORIES.md) for N = 6 and 12, rendered cameras,
-# the paper's heading (goal) and hold.
+# T1 and T2 (our reconstructions) with rendered cameras, N = 6 and 12, the paper's setting (goal
+# heading, locked mount): the rendered counterpart of fig4_ratio_t1_t2, full trajectories.
 name: t1_t2
 scenario: t1
 set:
@@ -7,4 +7,3 @@ set:
 grid:
   trajectory: [T1, T2]
   n_cameras: [6, 12]
-  heading_mode: [goal, hold]
