@@ -12,6 +12,11 @@ controller is evaluated on the current state, its wrench goes through the rotor 
 (:func:`~.se3.limit_wrench`), and the thrust ``f R e3`` (plus an optional wind force) is
 applied at the centre of mass and the moment ``R M`` as a torque, both in WORLD_FRAME
 (pybullet's LINK_FRAME torque for the base is unreliable in some versions).
+
+:func:`run_control_step` evaluates the controller of all drones at once on (N, 3) arrays
+(:func:`~.se3.se3_control_batch`, :func:`~.se3.limit_wrench_batch`): the same numbers bit for
+bit as :meth:`Quadrotor.apply_control` drone by drone, which stays the specification and is
+what ``vectorised=False`` (or :data:`VECTORISED_CONTROL` = False) runs.
 """
 
 from __future__ import annotations
@@ -25,14 +30,25 @@ import numpy as np
 from flycam_agent.geometry import FloatArray, matrix_to_quat, quat_to_matrix, rot_z
 from flycam_world.core._pybullet import p
 
-from .se3 import QuadrotorParams, RigidBodyState, limit_wrench, se3_control
+from .se3 import (
+    QuadrotorParams,
+    RigidBodyState,
+    _limit_wrench_rows,
+    _matvec_rows,
+    _se3_control_rows,
+    _transpose_rows,
+    limit_wrench,
+    se3_control,
+)
 
 __all__ = [
     "DEFAULT_BODY_HALF_EXTENTS_M",
+    "VECTORISED_CONTROL",
     "Quadrotor",
     "TrackingSetpoint",
     "configure_physics",
     "physics_period",
+    "rotations_of_quaternions",
     "run_control_step",
     "substeps_for_rate",
 ]
@@ -42,6 +58,9 @@ DEFAULT_BODY_HALF_EXTENTS_M = (0.35, 0.35, 0.06)
 #: relative tolerance when checking that the physics rate is a whole multiple of the control rate
 _RATE_TOLERANCE = 1e-9
 _GRAVITY_M_S2 = 9.81
+#: default of :func:`run_control_step`: all drones' controllers at once (True) or one drone at a
+#: time through :meth:`Quadrotor.apply_control` (False); both give the same numbers bit for bit
+VECTORISED_CONTROL = True
 
 
 def physics_period(control_period: float, physics_substeps: int) -> float:
@@ -234,11 +253,16 @@ def run_control_step(
     control_period: float,
     physics_substeps: int,
     wind_force: FloatArray | None = None,
+    vectorised: bool | None = None,
 ) -> None:
     """Advance the client by one control step: ``physics_substeps`` controlled pybullet steps.
 
     The client's fixed time step must already be ``control_period / physics_substeps``
     (:func:`configure_physics`). ``wind_force`` [N, world] acts on every drone.
+    ``vectorised`` (default :data:`VECTORISED_CONTROL`): evaluate the controllers of all
+    drones at once; the result is the same bit for bit as :meth:`Quadrotor.apply_control`
+    drone by drone (False). Drones with different :class:`~.se3.QuadrotorParams` are always
+    flown one at a time.
     """
     if len(drones) != len(setpoints):
         raise ValueError(f"run_control_step: {len(drones)} drones but {len(setpoints)} setpoints")
@@ -246,8 +270,104 @@ def run_control_step(
     wind = np.zeros(3) if wind_force is None else np.asarray(wind_force, dtype=float)
     if wind.shape != (3,) or not np.all(np.isfinite(wind)):
         raise ValueError(f"wind force must be a finite 3-vector [N], got {wind_force!r}")
+    if vectorised is None:
+        vectorised = VECTORISED_CONTROL
+    if vectorised and drones and all(d.params == drones[0].params for d in drones):
+        _run_control_step_vectorised(client_id, drones, setpoints, control_period, physics_substeps, sub_dt, wind)
+        return
     for j in range(physics_substeps):
         elapsed = j * sub_dt
         for drone, setpoint in zip(drones, setpoints, strict=True):
             drone.apply_control(setpoint.reference_at(elapsed, control_period), setpoint, wind, sub_dt)
         p.stepSimulation(physicsClientId=client_id)
+
+
+def rotations_of_quaternions(quaternions: FloatArray) -> FloatArray:
+    """Rotation matrices (N, 3, 3), body to world, of unit quaternions (N, 4) (x, y, z, w).
+
+    Row i equals ``quat_to_matrix(quaternions[i])`` bit for bit (the same normalisation and
+    products). Raises ``ValueError`` for a non-finite or zero quaternion.
+    """
+    q = np.asarray(quaternions, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise ValueError(f"quaternions must have shape (N, 4), got {q.shape}")
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    norm = np.sqrt(x * x + y * y + z * z + w * w)
+    bad = ~(np.isfinite(norm) & (norm >= 1e-12))
+    if bad.any():
+        raise ValueError(f"quaternions of rows {np.flatnonzero(bad).tolist()} are not finite non-zero rotations")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    rotation = np.empty((q.shape[0], 3, 3))
+    rotation[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    rotation[:, 0, 1] = 2 * (x * y - z * w)
+    rotation[:, 0, 2] = 2 * (x * z + y * w)
+    rotation[:, 1, 0] = 2 * (x * y + z * w)
+    rotation[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    rotation[:, 1, 2] = 2 * (y * z - x * w)
+    rotation[:, 2, 0] = 2 * (x * z - y * w)
+    rotation[:, 2, 1] = 2 * (y * z + x * w)
+    rotation[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return rotation
+
+
+def _run_control_step_vectorised(
+    client_id: int,
+    drones: Sequence[Quadrotor],
+    setpoints: Sequence[TrackingSetpoint],
+    control_period: float,
+    physics_substeps: int,
+    sub_dt: float,
+    wind: FloatArray,
+) -> None:
+    """:func:`run_control_step` with the controllers of all drones evaluated at once.
+
+    Per sub-step: two pybullet reads per drone, the controller and rotor limits on (N, 3)
+    arrays, two pybullet applies per drone, one ``stepSimulation``. The expressions are those
+    of :meth:`Quadrotor.apply_control` and :meth:`Quadrotor.state` row by row.
+    """
+    params = drones[0].params
+    bodies = [(d.body_id, d.client_id) for d in drones]
+    goal_position = np.array([sp.position for sp in setpoints])
+    goal_velocity = np.array([sp.velocity for sp in setpoints])
+    goal_accel = np.array([np.zeros(3) if sp.acceleration is None else sp.acceleration for sp in setpoints])
+    heading = np.array([sp.heading for sp in setpoints])
+    known = np.array([d._previous_velocity is not None for d in drones])
+    previous = np.array([np.zeros(3) if d._previous_velocity is None else d._previous_velocity for d in drones])
+    world_frame = p.WORLD_FRAME
+    get_pose, get_velocity = p.getBasePositionAndOrientation, p.getBaseVelocity
+    apply_force, apply_torque = p.applyExternalForce, p.applyExternalTorque
+    rotors = np.empty((len(drones), 4))
+    velocity = previous
+    for j in range(physics_substeps):
+        elapsed = j * sub_dt
+        positions = []
+        rows = []
+        for body, cid in bodies:
+            position_j, quaternion = get_pose(body, cid)
+            linear, angular = get_velocity(body, cid)
+            positions.append(position_j)
+            rows.append(position_j + quaternion + linear + angular)
+        state = np.array(rows, dtype=float)  # (N, 13): position, quaternion (x, y, z, w), velocity, angular velocity
+        if not np.all(np.isfinite(state)):
+            raise ValueError("run_control_step: pybullet returned a non-finite drone state")
+        position, velocity, angular_world = state[:, 0:3], state[:, 7:10], state[:, 10:13]
+        rotation = rotations_of_quaternions(state[:, 3:7])
+        angular_velocity = _matvec_rows(_transpose_rows(rotation), angular_world)
+        measured = (velocity - previous) / sub_dt
+        reference = goal_position - goal_velocity * (control_period - elapsed)
+        thrust, moment = _se3_control_rows(
+            position, velocity, rotation, angular_velocity, reference, goal_velocity, goal_accel, heading, params,
+            measured, None if known.all() else known,
+        )
+        thrust, moment, rotors = _limit_wrench_rows(thrust, moment, params)
+        previous = velocity
+        known = np.ones(len(drones), dtype=bool)
+        force_world = (thrust[:, np.newaxis] * rotation[:, :, 2] + wind).tolist()
+        torque_world = _matvec_rows(rotation, moment).tolist()
+        for (body, cid), force, at, torque in zip(bodies, force_world, positions, torque_world, strict=True):
+            apply_force(body, -1, force, at, world_frame, cid)
+            apply_torque(body, -1, torque, world_frame, cid)
+        p.stepSimulation(physicsClientId=client_id)
+    for i, drone in enumerate(drones):
+        drone.last_rotor_thrusts = rotors[i].copy()
+        drone._previous_velocity = velocity[i].copy()

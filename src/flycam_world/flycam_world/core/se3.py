@@ -29,6 +29,16 @@ SPEC 5 ("thrust is limited to what four rotors give"). Demands outside the limit
 desaturated by priority, thrust first, then roll/pitch, yaw last (:func:`limit_wrench`). With
 Lee's c_tf = 8.004e-4 m the yaw authority is small (at most ~c_tf m g = 0.034 N m at hover,
 a yaw acceleration of ~0.25 rad/s^2), so large heading changes take seconds.
+
+Batch versions over N drones (:func:`se3_control_batch`, :func:`desired_rotation_and_rate_batch`,
+:func:`limit_wrench_batch`; arrays (N, 3), (N, 3, 3), (N,)) give the same numbers as the
+per-drone functions bit for bit, which stay the specification. Each row gets the same IEEE
+operations in the same order: every ``@`` of the per-drone code is a stacked matmul over the
+rows with the same per-row strides (numpy then makes the same BLAS call per row; an einsum or
+an element-wise sum would round differently, the BLAS kernels use fused multiply-adds), every
+``np.linalg.norm`` of a 3-vector is ``sqrt`` of such a dot product, ``x**3`` is Python's
+``float.__pow__`` per row (numpy's array power may use a SIMD pow that differs in the last
+bit), and every ``min``/``max`` keeps Python's tie and argument-order rules.
 """
 
 from __future__ import annotations
@@ -38,7 +48,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from flycam_agent.geometry import FloatArray
 
@@ -49,9 +59,12 @@ __all__ = [
     "allocation_matrix",
     "desired_rotation",
     "desired_rotation_and_rate",
+    "desired_rotation_and_rate_batch",
     "limit_wrench",
+    "limit_wrench_batch",
     "mix",
     "se3_control",
+    "se3_control_batch",
     "wrench_from_rotor_thrusts",
 ]
 
@@ -404,3 +417,311 @@ def limit_wrench(
     rotors = np.clip(rotors + yaw_column * yaw, 0.0, f_max)
     f_out, m_out = wrench_from_rotor_thrusts(rotors, params)
     return f_out, m_out, rotors
+
+
+# ------------------------------------------------------------------------------------------
+# Batch versions: N drones as rows. See the module docstring for why they are bit-identical.
+
+
+def _cross_rows(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise a x b of (N, 3) arrays, the same operations as :func:`_cross`."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _dot_rows(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise dot products (N,) of (N, 3) arrays: one stacked matmul, i.e. per row the ``a @ b`` of the scalar code.
+
+    The per-row strides must be those of the scalar code's operands (both 8 bytes, except
+    where the caller passes a column of a rotation, stride 24 as ``R[:, 2]``).
+    """
+    return np.asarray((a[:, np.newaxis, :] @ b[:, :, np.newaxis])[:, 0, 0], dtype=float)
+
+
+def _norm_rows(a: FloatArray) -> FloatArray:
+    """Row-wise Euclidean norms (N,): ``np.linalg.norm`` of a 3-vector is ``sqrt(a . a)`` with a BLAS dot."""
+    return np.asarray(np.sqrt(_dot_rows(a, a)), dtype=float)
+
+
+def _cube_rows(a: FloatArray) -> FloatArray:
+    """Row-wise ``a**3`` (N,) with Python's float power, as the scalar code computes it."""
+    return np.array([value**3 for value in a.tolist()], dtype=float)
+
+
+#: flat indices of the entries (2, 1), (0, 2), (1, 0) of a 3x3 matrix
+_VEE_FLAT_INDEX = np.array([7, 2, 3])
+
+
+def _vee_rows(skew: FloatArray) -> FloatArray:
+    """Row-wise vee map (N, 3) of (N, 3, 3) skew-symmetric matrices."""
+    return np.asarray(skew.reshape(skew.shape[0], 9)[:, _VEE_FLAT_INDEX], dtype=float)
+
+
+def _columns_rows(first: FloatArray, second: FloatArray, third: FloatArray) -> FloatArray:
+    """Row-wise ``np.column_stack([first, second, third])``: (N, 3, 3), C-contiguous."""
+    out = np.empty((first.shape[0], 3, 3))
+    out[:, :, 0] = first
+    out[:, :, 1] = second
+    out[:, :, 2] = third
+    return out
+
+
+def _matvec_rows(matrices: FloatArray, vectors: FloatArray) -> FloatArray:
+    """Row-wise ``M @ v`` (N, 3) as a stacked matrix-vector matmul (a BLAS gemv per row)."""
+    return np.asarray((matrices @ vectors[:, :, np.newaxis])[:, :, 0], dtype=float)
+
+
+def _transpose_rows(matrices: FloatArray) -> FloatArray:
+    """Row-wise transposes (views) of (N, 3, 3) matrices, strides as ``R.T`` of each."""
+    return np.swapaxes(matrices, 1, 2)
+
+
+def _row_count(name: str, value: ArrayLike, tail: tuple[int, ...]) -> int:
+    """N of an array of shape (N, *tail), or a one-line ValueError."""
+    shape = np.shape(value)
+    if len(shape) != 1 + len(tail) or tuple(shape[1:]) != tail:
+        expected = "(" + ", ".join(["N", *map(str, tail)]) + (")" if tail else ",)")
+        raise ValueError(f"{name} must have shape {expected}, got {shape}")
+    return int(shape[0])
+
+
+def _rows(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
+    """A C-contiguous finite float64 array of exactly ``shape``, or a one-line ValueError."""
+    arr = np.ascontiguousarray(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    finite = np.isfinite(arr).reshape(shape[0], -1).all(axis=1) if arr.size else np.ones(shape[0], dtype=bool)
+    if not finite.all():
+        raise ValueError(f"{name} must be finite; rows {np.flatnonzero(~finite).tolist()} are not")
+    return arr
+
+
+def desired_rotation_and_rate_batch(
+    b3_desired: FloatArray, b3_rate: FloatArray, b1_desired: FloatArray, fallback_b1: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`desired_rotation_and_rate` of N rows: R_d (N, 3, 3) and dR_d/dt (N, 3, 3) [1/s].
+
+    Args:
+        b3_desired: b3_d (N, 3), unit, world frame.
+        b3_rate: d b3_d / dt (N, 3) [1/s], world frame.
+        b1_desired: desired headings (N, 3), world frame, any length.
+        fallback_b1: headings (N, 3) used where ``b1_desired`` is parallel to b3_d or zero.
+
+    Bit-identical to the per-drone function row by row (the same fallbacks, world x then
+    world y last). Raises ``ValueError`` naming the rows where no heading is usable.
+    """
+    n = _row_count("b3_desired", b3_desired, (3,))
+    b3 = _rows("b3_desired", b3_desired, (n, 3))
+    return _desired_rotation_and_rate_rows(
+        b3,
+        _rows("b3_rate", b3_rate, (n, 3)),
+        _rows("b1_desired", b1_desired, (n, 3)),
+        _rows("fallback_b1", fallback_b1, (n, 3)),
+    )
+
+
+def _desired_rotation_and_rate_rows(
+    b3: FloatArray, b3_dot: FloatArray, b1_desired: FloatArray, fallback_b1: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    heading = b1_desired
+    c = _cross_rows(b3, heading)
+    norm = _norm_rows(c)
+    usable = norm > _DIRECTION_EPS
+    if not usable.all():
+        for candidate in (fallback_b1, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
+            heading = np.where(usable[:, np.newaxis], heading, candidate)
+            c = _cross_rows(b3, heading)
+            norm = _norm_rows(c)
+            usable = norm > _DIRECTION_EPS
+            if usable.all():
+                break
+        else:
+            bad = np.flatnonzero(~usable).tolist()
+            raise ValueError(f"desired_rotation: b3_desired of rows {bad} is not a unit direction")
+    c_dot = _cross_rows(b3_dot, heading)
+    norm_col = norm[:, np.newaxis]
+    b2 = c / norm_col
+    b2_dot = c_dot / norm_col - c * _dot_rows(c, c_dot)[:, np.newaxis] / _cube_rows(norm)[:, np.newaxis]
+    b1c = _cross_rows(b2, b3)
+    b1c_dot = _cross_rows(b2_dot, b3) + _cross_rows(b2, b3_dot)
+    return _columns_rows(b1c, b2, b3), _columns_rows(b1c_dot, b2_dot, b3_dot)
+
+
+def se3_control_batch(
+    position: FloatArray,
+    velocity: FloatArray,
+    rotation: FloatArray,
+    angular_velocity: FloatArray,
+    goal_position: FloatArray,
+    goal_velocity: FloatArray,
+    goal_accel: FloatArray,
+    b1_desired: FloatArray,
+    params: QuadrotorParams,
+    *,
+    acceleration: FloatArray | None = None,
+    acceleration_known: NDArray[np.bool_] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`se3_control` of N drones at once: thrusts f (N,) [N] and body moments M (N, 3) [N m].
+
+    Args:
+        position: x (N, 3) [m], world frame.
+        velocity: v (N, 3) [m/s], world frame.
+        rotation: R (N, 3, 3), body to world.
+        angular_velocity: Omega (N, 3) [rad/s], body frame.
+        goal_position, goal_velocity, goal_accel: x_d [m], v_d [m/s], a_d [m/s^2], (N, 3), world frame.
+        b1_desired: desired headings (N, 3), world frame, any length.
+        params: gains and physical parameters, the same for every drone.
+        acceleration: measured accelerations (N, 3) [m/s^2], world frame; None uses the
+            model's prediction for every drone.
+        acceleration_known: (N,) bool, which rows of ``acceleration`` are measured; the others
+            use the prediction (the per-drone ``acceleration=None``). None: all rows.
+
+    Row i equals ``se3_control`` of drone i bit for bit.
+    """
+    n = _row_count("position", position, (3,))
+    x = _rows("position", position, (n, 3))
+    vectors = [
+        _rows(name, value, (n, 3))
+        for name, value in (
+            ("velocity", velocity),
+            ("angular_velocity", angular_velocity),
+            ("goal_position", goal_position),
+            ("goal_velocity", goal_velocity),
+            ("goal_accel", goal_accel),
+            ("b1_desired", b1_desired),
+        )
+    ]
+    rot = _rows("rotation", rotation, (n, 3, 3))
+    accel = None if acceleration is None else _rows("acceleration", acceleration, (n, 3))
+    known = None
+    if acceleration_known is not None:
+        known = np.asarray(acceleration_known)
+        if known.shape != (n,) or known.dtype != np.bool_:
+            raise ValueError(
+                f"acceleration_known must be a bool array of shape ({n},), got {known.dtype} {known.shape}"
+            )
+        if accel is None and known.any():
+            raise ValueError("acceleration_known marks measured rows but acceleration is None")
+    v, omega, x_d, v_d, a_d, b1_d = vectors
+    return _se3_control_rows(x, v, rot, omega, x_d, v_d, a_d, b1_d, params, accel, known)
+
+
+def _se3_control_rows(
+    position: FloatArray,
+    velocity: FloatArray,
+    R: FloatArray,
+    omega: FloatArray,
+    x_d: FloatArray,
+    v_d: FloatArray,
+    a_d: FloatArray,
+    b1_d: FloatArray,
+    params: QuadrotorParams,
+    acceleration: FloatArray | None,
+    acceleration_known: NDArray[np.bool_] | None,
+) -> tuple[FloatArray, FloatArray]:
+    """The body of :func:`se3_control_batch` on validated arrays: the expressions of :func:`se3_control`."""
+    m = params.mass
+    b3_body = R[:, :, 2]  # per row the strided column R[:, 2] of the scalar code
+    e_x = position - x_d
+    e_v = velocity - v_d
+    force = m * (-params.k_x * e_x - params.k_v * e_v + params.gravity * _E3 + a_d)
+    thrust = _dot_rows(force, b3_body)
+    force_norm = _norm_rows(force)
+    defined = force_norm > _DIRECTION_EPS
+    safe_norm = np.where(defined, force_norm, 1.0)
+    b3_d = force / safe_norm[:, np.newaxis]
+    if params.desired_rate_feedforward:
+        predicted = thrust[:, np.newaxis] * b3_body / m - params.gravity * _E3
+        if acceleration is None:
+            accel = predicted
+        elif acceleration_known is None:
+            accel = acceleration
+        else:
+            accel = np.where(acceleration_known[:, np.newaxis], acceleration, predicted)
+        force_rate = m * (-params.k_x * e_v - params.k_v * (accel - a_d))
+        b3_rate = force_rate / safe_norm[:, np.newaxis] - force * _dot_rows(force, force_rate)[
+            :, np.newaxis
+        ] / _cube_rows(safe_norm)[:, np.newaxis]
+    else:
+        b3_rate = np.zeros_like(force)
+    if not defined.all():
+        b3_d = np.where(defined[:, np.newaxis], b3_d, _E3)
+        b3_rate = np.where(defined[:, np.newaxis], b3_rate, 0.0)
+    R_d, R_d_rate = _desired_rotation_and_rate_rows(b3_d, b3_rate, b1_d, np.ascontiguousarray(R[:, :, 0]))
+    R_d_T = _transpose_rows(R_d)
+    R_T = _transpose_rows(R)
+    omega_d = _vee_rows(R_d_T @ R_d_rate)
+    omega_d_body = _matvec_rows(R_T @ R_d, omega_d)
+    e_R = 0.5 * _vee_rows(R_d_T @ R - R_T @ R_d)
+    e_omega = omega - omega_d_body
+    inertia = np.asarray(params.inertia, dtype=float)
+    moment = (
+        -params.k_r * e_R
+        - params.k_omega * e_omega
+        + _cross_rows(omega, inertia * omega)
+        - inertia * _cross_rows(omega, omega_d_body)
+    )
+    return thrust, moment
+
+
+def limit_wrench_batch(
+    thrust: FloatArray, moment: FloatArray, params: QuadrotorParams
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`limit_wrench` of N drones: achievable f (N,) [N], M (N, 3) [N m, body], rotor thrusts (N, 4) [N].
+
+    Row i equals ``limit_wrench(thrust[i], moment[i], params)`` bit for bit, desaturation
+    (thrust clip, roll/pitch scaling, yaw clip) included.
+    """
+    n = _row_count("thrust", thrust, ())
+    return _limit_wrench_rows(_rows("thrust", thrust, (n,)), _rows("moment", moment, (n, 3)), params)
+
+
+def _limit_wrench_rows(
+    thrust: FloatArray, moment: FloatArray, params: QuadrotorParams
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The body of :func:`limit_wrench_batch`, the operations of :func:`limit_wrench` row by row.
+
+    Python's ``min(a, b)`` keeps a unless b < a and ``max(a, b)`` keeps a unless b > a; the
+    ``np.where`` calls below spell out exactly that. The roll/pitch scale is the one place that
+    takes a numpy minimum over the four rotors: a minimum is exact, and the only value it could
+    return differently from the scalar loop, a zero of the other sign, becomes 0.0 through
+    ``max(0.0, scale)`` either way.
+    """
+    f_max = params.rotor_max_thrust
+    allocation, inverse = _allocation_and_inverse(params)
+    clipped = np.where(thrust < 0.0, 0.0, thrust)  # max(thrust, 0.0)
+    f = np.where(4.0 * f_max < clipped, 4.0 * f_max, clipped)  # min(., 4 f_max)
+    collective = inverse[:, 0] * f[:, np.newaxis]
+    tilt = _matvec_rows(inverse[:, 1:3], moment[:, :2])
+    reach = collective + tilt
+    with np.errstate(divide="ignore", invalid="ignore"):  # the divisions by zero are not selected
+        candidates = np.where(
+            (tilt > 0.0) & (reach > f_max),
+            (f_max - collective) / tilt,
+            np.where((tilt < 0.0) & (reach < 0.0), -collective / tilt, np.inf),
+        )
+    scale = candidates.min(axis=1)
+    scale = np.where(scale < 1.0, scale, 1.0)  # min(1.0, ...)
+    scale = np.where(scale > 0.0, scale, 0.0)  # max(0.0, scale)
+    rotors = collective + scale[:, np.newaxis] * tilt
+    yaw_column = inverse[:, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):  # columns with c = 0 are not selected
+        to_zero = -rotors / yaw_column  # the yaw at which a rotor reaches 0
+        to_max = (f_max - rotors) / yaw_column  # ... and f_max
+    positive, negative = yaw_column > 0.0, yaw_column < 0.0
+    lows = np.where(positive, to_zero, np.where(negative, to_max, -math.inf))
+    highs = np.where(positive, to_max, np.where(negative, to_zero, math.inf))
+    low, high = lows[:, 0], highs[:, 0]  # max(-inf, lows[0]) and min(inf, highs[0])
+    for j in range(1, 4):
+        low = np.where(lows[:, j] > low, lows[:, j], low)
+        high = np.where(highs[:, j] < high, highs[:, j], high)
+    demand = moment[:, 2]
+    yaw = np.where(low > demand, low, demand)  # max(M_3, low)
+    yaw = np.where(high < yaw, high, yaw)  # min(., high)
+    yaw = np.where(low <= high, yaw, 0.0)
+    rotors = np.clip(rotors + yaw_column * yaw[:, np.newaxis], 0.0, f_max)
+    wrench = _matvec_rows(allocation, rotors)
+    return np.ascontiguousarray(wrench[:, 0]), np.ascontiguousarray(wrench[:, 1:]), rotors
