@@ -233,6 +233,50 @@ def test_determinism_same_config_same_arrays(mode: str) -> None:
     assert not np.allclose(runs[0][0].ground_truth.drone_positions, runs[0][-1].ground_truth.drone_positions)
 
 
+def _ground_truth_series(config: WorldConfig, steps: int) -> list[np.ndarray]:
+    """Ground truth of every step of a world flown with goals that jump, turn and saturate rotors."""
+    rng = np.random.default_rng(5)
+    series = []
+    with World(config) as world:
+        for k in range(steps):
+            obs = world.sense()
+            gt = obs.ground_truth
+            series.append(np.hstack([gt.drone_positions, gt.drone_orientations, gt.drone_velocities,
+                                     gt.camera_orientations]))
+            v = np.array([2.0, 0.5 * math.sin(0.2 * k), 0.0])
+            jump = rng.normal(scale=3.0, size=3) if k % 15 == 5 else np.zeros(3)
+            goals = {
+                i: DroneGoal(position=a.odometry.position + v * DK + jump, velocity=v,
+                             heading=np.array([math.cos(0.1 * k + i), math.sin(0.1 * k + i), 0.0]))
+                for i, a in obs.agents.items()
+                if i != 2 or k % 4 != 0  # drone 2 sometimes keeps its last goal
+            }
+            world.apply(goals)
+        gt = world.sense().ground_truth
+        series.append(np.hstack([gt.drone_positions, gt.drone_orientations, gt.drone_velocities,
+                                 gt.camera_orientations]))
+    return series
+
+
+@pytest.mark.parametrize("n", [6, 7])
+@pytest.mark.parametrize("wind", [(0.0, 0.0, 0.0), (1.2, -2.5, 0.3)], ids=["calm", "wind"])
+def test_vectorised_controller_gives_the_per_drone_ground_truth(
+    monkeypatch: pytest.MonkeyPatch, n: int, wind: tuple[float, float, float]
+) -> None:
+    """The World flies all drones' controllers at once by default; bit for bit what drone by drone gives."""
+    from flycam_world.core import quadrotor
+
+    assert quadrotor.VECTORISED_CONTROL  # the World's default path
+    config = WorldConfig(n_cameras=n, camera_mode="projection", trajectory="ST", wind=wind)
+    vectorised = _ground_truth_series(config, 50)
+    monkeypatch.setattr(quadrotor, "VECTORISED_CONTROL", False)
+    per_drone = _ground_truth_series(config, 50)
+    assert len(vectorised) == len(per_drone) == 51
+    for k, (a, b) in enumerate(zip(per_drone, vectorised, strict=True)):
+        np.testing.assert_array_equal(a, b, err_msg=f"step {k}")
+    assert not np.array_equal(per_drone[0], per_drone[-1])
+
+
 def test_two_worlds_side_by_side_do_not_interact() -> None:
     config = WorldConfig(n_cameras=3, camera_mode="projection", steps=10)
     with World(config) as a, World(WorldConfig(n_cameras=3, camera_mode="projection", steps=10, start_speed=1.0)) as b:
