@@ -10,7 +10,10 @@ control step). Printed, in ms per control step (best and median over the repeats
 - ``control step``: the whole ``run_control_step`` (state reads, controller, rotor limits,
   pybullet force/torque calls, ``stepSimulation``);
 - ``controller``: the controller and rotor limits alone on the states of the last step
-  (``se3_control`` + ``limit_wrench`` per drone, or the batch functions), times 10 sub-steps.
+  (``se3_control`` + ``limit_wrench`` per drone, or the batch functions), times 10 sub-steps;
+- ``pybullet I/O``: the state reads and force/torque applies of one control step alone (no
+  controller, no ``stepSimulation``): per drone as ``Quadrotor.state`` and ``apply_control``
+  do them, or as the vectorised step does (positional arguments, one array for all states).
 
 Both paths give the same numbers bit for bit (test/unit/test_world_se3.py); the benchmark checks
 that the final states agree, and says so. Not a test: it prints figures, it asserts nothing.
@@ -30,6 +33,12 @@ import pybullet as p
 from flycam_world.core import quadrotor as quad
 from flycam_world.core.quadrotor import Quadrotor, TrackingSetpoint, configure_physics, physics_period, run_control_step
 from flycam_world.core.se3 import QuadrotorParams, limit_wrench, se3_control
+
+try:
+    from flycam_world.core.quadrotor import rotations_of_quaternions
+    from flycam_world.core.se3 import _matvec_rows, _transpose_rows
+except ImportError:  # before the vectorised controller
+    pass
 
 CONTROL_PERIOD_S = 0.04
 SUBSTEPS = 10
@@ -112,6 +121,45 @@ def _controller_timer(states: list, setpoints: list[TrackingSetpoint], params: Q
     return run_scalar
 
 
+def _io_ms(n: int, vectorised: bool, repeat: int = 50) -> float:
+    """Best ms of the pybullet reads and applies of one control step (N drones, 10 sub-steps)."""
+    cid = p.connect(p.DIRECT)
+    try:
+        configure_physics(cid, physics_period(CONTROL_PERIOD_S, SUBSTEPS))
+        drones = [Quadrotor(cid, QuadrotorParams(), position=np.array([3.0 * i, 0.0, 10.0])) for i in range(n)]
+        force = np.array([0.0, 0.0, 40.0])
+        torque = np.zeros(3)
+        best = math.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            for _ in range(SUBSTEPS):
+                if not vectorised:
+                    for d in drones:
+                        state = d.state()
+                        p.applyExternalForce(d.body_id, -1, force.tolist(), state.position.tolist(), p.WORLD_FRAME,
+                                             physicsClientId=cid)
+                        p.applyExternalTorque(d.body_id, -1, torque.tolist(), p.WORLD_FRAME, physicsClientId=cid)
+                    continue
+                positions, rows = [], []
+                for d in drones:
+                    position, quaternion = p.getBasePositionAndOrientation(d.body_id, cid)
+                    linear, angular = p.getBaseVelocity(d.body_id, cid)
+                    positions.append(position)
+                    rows.append(position + quaternion + linear + angular)
+                states = np.array(rows, dtype=float)
+                rotation = rotations_of_quaternions(states[:, 3:7])
+                _matvec_rows(_transpose_rows(rotation), states[:, 10:13])
+                forces = np.tile(force, (n, 1)).tolist()
+                torques = np.tile(torque, (n, 1)).tolist()
+                for d, f, at, m in zip(drones, forces, positions, torques, strict=True):
+                    p.applyExternalForce(d.body_id, -1, f, at, p.WORLD_FRAME, cid)
+                    p.applyExternalTorque(d.body_id, -1, m, p.WORLD_FRAME, cid)
+            best = min(best, 1000.0 * (time.perf_counter() - t0))
+        return best
+    finally:
+        p.disconnect(physicsClientId=cid)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--n", type=int, nargs="+", default=[6, 12])
@@ -133,7 +181,8 @@ def main() -> int:
             finals.append(final)
             name = "vectorised" if vectorised else "per drone"
             print(f"  N={n:3d} {name:10s}: control step {min(step_ms):6.2f} / {statistics.median(step_ms):6.2f} ms,"
-                  f"  controller {min(ctrl_ms):6.2f} / {statistics.median(ctrl_ms):6.2f} ms")
+                  f"  controller {min(ctrl_ms):6.2f} / {statistics.median(ctrl_ms):6.2f} ms,"
+                  f"  pybullet I/O {_io_ms(n, vectorised):5.2f} ms (best)")
         if len(finals) == 2:
             same = np.array_equal(finals[0], finals[1])
             print(f"  N={n:3d} final positions, velocities, attitudes, rates, rotor thrusts bit-identical: {same}")
