@@ -213,7 +213,8 @@ class Quadrotor:
         is added at the centre of mass. ``time_step`` [s] is the physics step, used to
         estimate the acceleration (what an IMU gives) from the velocity of the previous call.
         Must be called before every ``stepSimulation`` (pybullet clears external forces
-        after each step).
+        after each step). This is the specification of one drone's update; the vectorised
+        :func:`run_control_step` gives the same numbers for all drones at once.
         """
         state = self.state()
         feedforward = np.zeros(3) if setpoint.acceleration is None else setpoint.acceleration
