@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import pathlib
+import signal
 import subprocess
 from collections.abc import Sequence
 
@@ -14,13 +16,30 @@ REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
 RUN_FORMATION = REPO_ROOT / "launch_scripts" / "run_formation.sh"
 
 
+STOP_GRACE_S = 30.0  # the launch script's own stop path: SIGTERM, 15 s grace, SIGKILL
+
+
 def run_formation(out: pathlib.Path, args: Sequence[str], *, timeout_s: float = 300.0,
                   env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    """Run launch_scripts/run_formation.sh --out OUT ARGS; the script stops its own children."""
-    result = subprocess.run(
-        ["bash", str(RUN_FORMATION), "--out", str(out), *args],
-        capture_output=True, text=True, timeout=timeout_s, check=False, env=env,
-    )
+    """Run launch_scripts/run_formation.sh --out OUT ARGS; the script stops its own children.
+
+    On a timeout the script gets SIGTERM (its trap stops the children it started, by PID); if it
+    is still there after STOP_GRACE_S, its whole process group (the script and everything it
+    started, in a session of its own) is killed, so a hung run never leaves processes behind.
+    """
+    proc = subprocess.Popen(["bash", str(RUN_FORMATION), "--out", str(out), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.communicate(timeout=STOP_GRACE_S)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)  # the group of the script we started
+            proc.communicate()
+        raise
+    result = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
     if result.returncode != 0:
         logs = "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in sorted((out / "logs").glob("*.log")))
         raise AssertionError(f"run_formation failed ({result.returncode}):\n{result.stdout}\n{result.stderr}\n{logs}")
