@@ -30,13 +30,19 @@ from collections.abc import Callable
 import numpy as np
 import pybullet as p
 
-from flycam_world.core import quadrotor as quad
-from flycam_world.core.quadrotor import Quadrotor, TrackingSetpoint, configure_physics, physics_period, run_control_step
 from flycam_world.core.se3 import QuadrotorParams, limit_wrench, se3_control
+from flycam_world.pybullet import quadrotor as quad
+from flycam_world.pybullet.quadrotor import (
+    Quadrotor,
+    TrackingSetpoint,
+    configure_physics,
+    physics_period,
+    run_control_step,
+)
 
 try:
-    from flycam_world.core.quadrotor import rotations_of_quaternions
     from flycam_world.core.se3 import _matvec_rows, _transpose_rows
+    from flycam_world.pybullet.quadrotor import rotations_of_quaternions
 except ImportError:  # before the vectorised controller
     pass
 

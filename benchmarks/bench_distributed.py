@@ -118,11 +118,11 @@ def _roles(root: int, table: dict[int, tuple[int, str, float]]) -> dict[int, str
         cmd = table[pid][1] if pid in table else ""
         if inherited == "render" or inherited == "world":
             role = "render"  # the forkserver and the workers it forks
-        elif "flycam_world.node" in cmd:
+        elif "flycam_world.ros.node" in cmd:
             role = "world"
         elif "flycam_tools.recorder" in cmd:
             role = "recorder"
-        elif "flycam_agent.node" in cmd:
+        elif "flycam_agent.ros.node" in cmd:
             role = "agents"
         else:
             role = "other"

@@ -16,9 +16,9 @@ import argparse
 import statistics
 import time
 
-from flycam_agent.scenario import load_scenario
+from flycam_agent.common.scenario import load_scenario
 from flycam_tools.reference import run_reference
-from flycam_world.core import quadrotor
+from flycam_world.pybullet import quadrotor
 
 CONTROL_RATE_HZ = 25.0
 

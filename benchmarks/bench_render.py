@@ -1,7 +1,7 @@
 """Rendering without DDS: per image, per step through a RenderPool, and a whole world step.
 
 The cameras are those of a real run: an N-drone world flying LT on its start velocity (the goals
-of :mod:`flycam_world.core.bench`), so the views, the ground coverage and the drones in view are
+of :mod:`flycam_world.pybullet.bench`), so the views, the ground coverage and the drones in view are
 the ones the distributed system renders. Per configuration it prints the median and the best
 (minimum) wall time per step of rendering the N images, the images per second, and the median
 and best time of a whole world step as the world node runs it (``World.apply``, which hands the
@@ -22,9 +22,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from flycam_world.core.cameras import render_rgb
-from flycam_world.core.scene import DroneGoal, World, WorldConfig
-from flycam_world.render_pool import RenderPool
+from flycam_world.pybullet.cameras import render_rgb
+from flycam_world.pybullet.render_pool import RenderPool
+from flycam_world.pybullet.world import DroneGoal, World, WorldConfig
 
 __all__ = ["main", "time_rendering", "time_world_steps"]
 

@@ -44,9 +44,9 @@ trap 'exit 130' INT TERM
 python -m flycam_tools.cli "${scenario_args[@]}" --out "$params" || exit 2
 echo "run_agent: fc$id on ROS_DOMAIN_ID=$ROS_DOMAIN_ID" >&2
 if [ -n "$log" ]; then
-  python -m flycam_agent.node --ros-args --params-file "$params" -p use_sim_time:=true -r "__ns:=/fc$id" >"$log" 2>&1 &
+  python -m flycam_agent.ros.node --ros-args --params-file "$params" -p use_sim_time:=true -r "__ns:=/fc$id" >"$log" 2>&1 &
 else
-  python -m flycam_agent.node --ros-args --params-file "$params" -p use_sim_time:=true -r "__ns:=/fc$id" &
+  python -m flycam_agent.ros.node --ros-args --params-file "$params" -p use_sim_time:=true -r "__ns:=/fc$id" &
 fi
 agent_pid=$!
 set +e

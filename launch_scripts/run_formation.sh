@@ -44,8 +44,8 @@ while [ $# -gt 0 ]; do
 done
 [ -n "$mode" ] && scenario_args+=(--set "lockstep=$mode")
 case "$world_impl" in
-  pybullet) world_module="flycam_world.node" ;;
-  kinematic) world_module="flycam_world.kinematic_node" ;;
+  pybullet) world_module="flycam_world.ros.node" ;;
+  kinematic) world_module="flycam_world.ros.kinematic_node" ;;
   *) die "--world must be pybullet or kinematic, got $world_impl" ;;
 esac
 [ -n "$out" ] || out="$ROOT/runs/$(date +%Y%m%d-%H%M%S)"
@@ -94,7 +94,7 @@ start() {  # start NAME CMD...: one process, its own log, PID kept
 echo "run_formation: N=$n, domain $ROS_DOMAIN_ID, output $out"
 start recorder python -m flycam_tools.recorder --out "$out/bag" "${ros[@]}"
 for i in $(seq 1 "$n"); do
-  start "fc$i" python -m flycam_agent.node "${ros[@]}" -r "__ns:=/fc$i"
+  start "fc$i" python -m flycam_agent.ros.node "${ros[@]}" -r "__ns:=/fc$i"
 done
 start world python -m "$world_module" "${ros[@]}" -p "start_timeout:=$start_timeout"
 world_pid="${pids[-1]}"

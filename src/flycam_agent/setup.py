@@ -21,7 +21,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "agent = flycam_agent.node:main",
+            "agent = flycam_agent.ros.node:main",
         ],
     },
 )

@@ -21,7 +21,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "world = flycam_world.node:main",
+            "world = flycam_world.ros.node:main",
         ],
     },
 )

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flycam_agent.geometry import focal_length_px, look_at_optical, matrix_to_quat, project_points
-from flycam_agent.scenario import Scenario, scenario_to_yaml
+from flycam_agent.common.geometry import focal_length_px, look_at_optical, matrix_to_quat, project_points
+from flycam_agent.common.scenario import Scenario, scenario_to_yaml
 from flycam_tools.bag import (
     RunWriter,
     agent_namespace,

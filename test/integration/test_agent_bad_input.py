@@ -24,9 +24,9 @@ from geometry_msgs.msg import TransformStamped, Vector3  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
-from flycam_agent import ros_io  # noqa: E402
-from flycam_agent.geometry import look_at_optical, matrix_to_quat  # noqa: E402
-from flycam_agent.scenario import load_scenario, scenario_to_yaml  # noqa: E402
+from flycam_agent.common.geometry import look_at_optical, matrix_to_quat  # noqa: E402
+from flycam_agent.common.scenario import load_scenario, scenario_to_yaml  # noqa: E402
+from flycam_agent.ros import ros_io  # noqa: E402
 from flycam_msgs.msg import NeighbourReadings, VelocityShare  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -62,7 +62,7 @@ def test_agent_rejects_bad_messages_and_keeps_working(tmp_path: pathlib.Path, ro
     log = tmp_path / "fc1.log"
     with log.open("w") as handle:
         agent = subprocess.Popen(
-            [sys.executable, "-m", "flycam_agent.node", "--ros-args", "--params-file", str(params),
+            [sys.executable, "-m", "flycam_agent.ros.node", "--ros-args", "--params-file", str(params),
              "-r", "__ns:=/fc1"], env=ros_env, stdout=handle, stderr=subprocess.STDOUT)
     rclpy.init()
     node = rclpy.create_node("bad_input_probe")
@@ -139,7 +139,7 @@ def test_agent_with_a_bad_identity_exits_2(tmp_path: pathlib.Path, ros_env: dict
     params = tmp_path / "scenario.yaml"
     params.write_text(scenario_to_yaml(load_scenario("lt")))
     result = subprocess.run(
-        [sys.executable, "-m", "flycam_agent.node", "--ros-args", "--params-file", str(params), "-r",
+        [sys.executable, "-m", "flycam_agent.ros.node", "--ros-args", "--params-file", str(params), "-r",
          f"__ns:={namespace}"], env=ros_env, capture_output=True, text=True, timeout=60, check=False)
     assert result.returncode == 2
     assert message in result.stderr and "Traceback" not in result.stderr

@@ -61,7 +61,7 @@ def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, ros_env: 
     try:
         bag_grown = lambda: any(p.stat().st_size > 150_000 for p in (out / "bag").glob("*.mcap"))  # noqa: E731
         _wait_for(lambda: (out / "bag").is_dir() and bag_grown(), 120, "the run to get going")
-        victims = _pids_of("flycam_agent.node", f"__ns:=/fc{VICTIM}", str(out))
+        victims = _pids_of("flycam_agent.ros.node", f"__ns:=/fc{VICTIM}", str(out))
         assert len(victims) == 1, victims
         os.kill(victims[0], signal.SIGKILL)
         world_log = out / "logs" / "world.log"

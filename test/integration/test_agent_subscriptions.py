@@ -28,8 +28,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node, NodeNameNonExistentError
 
-from flycam_agent import ros_io
 from flycam_agent.core.formation import ring_neighbours
+from flycam_agent.ros import ros_io
 
 pytestmark = [pytest.mark.ros]
 
@@ -150,9 +150,9 @@ def test_agents_subscribe_only_to_their_contract(tmp_path: pathlib.Path, ros_env
     processes: list[Process] = []
     try:
         for i in range(1, n + 1):
-            processes.append(_start(f"fc{i}", [sys.executable, "-m", "flycam_agent.node", *ros,
+            processes.append(_start(f"fc{i}", [sys.executable, "-m", "flycam_agent.ros.node", *ros,
                                                "-r", f"__ns:={ros_io.drone_namespace(i)}"], logs, ros_env))
-        world = _start("world", [sys.executable, "-m", "flycam_world.kinematic_node", *ros,
+        world = _start("world", [sys.executable, "-m", "flycam_world.ros.kinematic_node", *ros,
                                  "-p", "wait_for_recorder:=false"], logs, ros_env)
         processes.append(world)
         _wait_for_start(world, logs / "world.log")

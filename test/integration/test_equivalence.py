@@ -15,7 +15,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from flycam_agent.scenario import load_scenario
+from flycam_agent.common.scenario import load_scenario
 from flycam_tools.bag import read_run
 from flycam_tools.metrics import summarise
 from flycam_tools.reference import run_reference

@@ -25,7 +25,7 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from flycam_agent.scenario import Scenario, scenario_to_yaml  # noqa: E402
+from flycam_agent.common.scenario import Scenario, scenario_to_yaml  # noqa: E402
 from flycam_tools.bag import open_run_writer, write_detections, write_ground_truth  # noqa: E402
 from flycam_tools.metrics import (  # noqa: E402
     DETECTED,

@@ -141,9 +141,9 @@ def _run(layout: Layout, params: pathlib.Path, out: pathlib.Path, ros_env: dict[
                                                   *ros], world_env, logs / "recorder.log")
         for i in range(1, N + 1):
             ns = layout.agent_ns(i)
-            procs.start(f"fc{i}", ns, [python, "-m", "flycam_agent.node", *ros, "-r", f"__ns:=/fc{i}"],
+            procs.start(f"fc{i}", ns, [python, "-m", "flycam_agent.ros.node", *ros, "-r", f"__ns:=/fc{i}"],
                         _child_env(ros_env, profiles[ns]), logs / f"fc{i}.log")
-        procs.start("world", layout.world_ns, [python, "-m", "flycam_world.node", *ros, "-p",
+        procs.start("world", layout.world_ns, [python, "-m", "flycam_world.ros.node", *ros, "-p",
                                                f"start_timeout:={START_TIMEOUT_S}"], world_env, logs / "world.log")
         try:
             world_rc = procs.wait("world", RUN_TIMEOUT_S)

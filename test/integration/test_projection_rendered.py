@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flycam_agent.scenario import load_scenario
+from flycam_agent.common.scenario import load_scenario
 from flycam_tools.reference import run_reference
 
 pytestmark = pytest.mark.slow

@@ -1,6 +1,6 @@
 """Render worker pool: bit-identical images, streaming, validation, and no worker outlives its owner.
 
-The pool (flycam_world.render_pool) renders in other processes what World renders in its own
+The pool (flycam_world.pybullet.render_pool) renders in other processes what World renders in its own
 pybullet client; every image must equal the serial one bit for bit, drones included (the
 TinyRenderer draws their collision boxes). Workers must be gone after close, after SIGINT or
 SIGTERM of the owner and even after SIGKILL of the owner; the world node must stop them on
@@ -22,11 +22,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from flycam_agent.geometry import look_at_optical
-from flycam_agent.scenario import Scenario, scenario_to_yaml
-from flycam_world.core.cameras import render_rgb
-from flycam_world.core.scene import DroneGoal, ScenePose, World, WorldConfig
-from flycam_world.render_pool import RenderPool, RenderPoolError, default_render_workers
+from flycam_agent.common.geometry import look_at_optical
+from flycam_agent.common.scenario import Scenario, scenario_to_yaml
+from flycam_world.pybullet.cameras import render_rgb
+from flycam_world.pybullet.render_pool import RenderPool, RenderPoolError, default_render_workers
+from flycam_world.pybullet.world import DroneGoal, ScenePose, World, WorldConfig
 
 SEED = 11
 STEPS = 12
@@ -194,7 +194,7 @@ OWNER_SCRIPT = textwrap.dedent(
     import signal
     import time
 
-    from flycam_world.core.scene import World, WorldConfig
+    from flycam_world.pybullet.world import World, WorldConfig
 
 
     def main():
@@ -243,7 +243,7 @@ def test_world_node_stops_its_workers_on_signal(tmp_path: pathlib.Path, ros_env:
     log = tmp_path / "world.log"
     with log.open("w") as out:
         node = subprocess.Popen(
-            [sys.executable, "-m", "flycam_world.node", "--ros-args", "--params-file", str(params),
+            [sys.executable, "-m", "flycam_world.ros.node", "--ros-args", "--params-file", str(params),
              "-p", "use_sim_time:=true", "-p", "render_workers:=2", "-p", f"start_timeout:={START_TIMEOUT_S}"],
             stdout=out, stderr=subprocess.STDOUT, env=ros_env,
         )
@@ -268,7 +268,7 @@ def test_world_node_stops_its_workers_on_signal(tmp_path: pathlib.Path, ros_env:
 
 @pytest.mark.ros
 def test_render_workers_setting() -> None:
-    from flycam_world.node import RENDER_WORKERS_ENV, render_workers_setting
+    from flycam_world.ros.node import RENDER_WORKERS_ENV, render_workers_setting
 
     assert render_workers_setting(3, 6, environ={}) == 3
     assert render_workers_setting(0, 6, environ={RENDER_WORKERS_ENV: "2"}) == 0  # an explicit value wins
@@ -282,7 +282,7 @@ def test_render_workers_setting() -> None:
 
 @pytest.mark.ros
 def test_step_profile_sums_phases() -> None:
-    from flycam_world.node import StepProfile
+    from flycam_world.ros.node import StepProfile
 
     profile = StepProfile()
     profile.add("fly", 0.004, 0.003)

@@ -153,8 +153,8 @@ def test_a_bag_without_scenario_is_refused(tmp_path: Path, ros_env: dict[str, st
 
 @pytest.fixture(scope="module")
 def formation_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    if not RUN_FORMATION.is_file() or importlib.util.find_spec("flycam_world.node") is None:
-        pytest.skip("launch_scripts/run_formation.sh or the world node (flycam_world.node) does not exist yet")
+    if not RUN_FORMATION.is_file() or importlib.util.find_spec("flycam_world.ros.node") is None:
+        pytest.skip("launch_scripts/run_formation.sh or the world node (flycam_world.ros.node) does not exist yet")
     out = tmp_path_factory.mktemp("formation") / "run"
     result = subprocess.run(
         ["bash", str(RUN_FORMATION), "--n", "6", "--set", "steps=30", "--camera", "projection", "--out", str(out)],

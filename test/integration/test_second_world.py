@@ -1,6 +1,6 @@
 """Swap the world node: the unchanged agents and recorder fly in the kinematic world (no pybullet).
 
-``run_formation.sh --world kinematic`` starts ``flycam_world.kinematic_node`` instead of the pybullet
+``run_formation.sh --world kinematic`` starts ``flycam_world.ros.kinematic_node`` instead of the pybullet
 world. The run must complete through the same handshake, the bag must hold every agent output of
 every step, the agents' outputs must equal (bit for bit) an in-process loop of the same cores over
 :class:`KinematicWorld`, and on LT with heading hold every camera sees the target at every step.
@@ -16,11 +16,11 @@ import sys
 import numpy as np
 import pytest
 
+from flycam_agent.common.scenario import Scenario, agent_config, load_scenario
 from flycam_agent.core.agent import FlyingCamera
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.core.noise import DetectionStatus
-from flycam_agent.scenario import Scenario, agent_config, load_scenario
-from flycam_world.kinematic import KinematicGoal, KinematicWorld, kinematic_config
+from flycam_world.kinematic.world import KinematicGoal, KinematicWorld, kinematic_config
 
 from .runs import agent_outputs, run_formation
 
@@ -85,7 +85,7 @@ def kinematic_loop(scenario: Scenario) -> dict[str, np.ndarray]:
 
 
 def test_kinematic_node_imports_no_pybullet(ros_env: dict[str, str]) -> None:
-    code = ("import sys, flycam_world.kinematic_node; "
+    code = ("import sys, flycam_world.ros.kinematic_node; "
             "sys.exit(1 if any(m.split('.')[0] == 'pybullet' for m in sys.modules) else 0)")
     assert subprocess.run([sys.executable, "-c", code], env=ros_env, check=False).returncode == 0
 

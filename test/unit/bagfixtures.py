@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flycam_agent.geometry import FloatArray
+from flycam_agent.common.geometry import FloatArray
 from flycam_tools.bag import RunWriter, open_run_writer, write_detections, write_ground_truth
 from flycam_tools.metrics import DETECTED, DROPPED, MISSING, NOT_VISIBLE, DetectionSeries, GroundTruthSeries
 

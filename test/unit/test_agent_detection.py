@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from flycam_agent.common.geometry import focal_length_px, look_at_optical, project_points
 from flycam_agent.core.detection import TargetDetection, detect_target, red_mask
-from flycam_agent.geometry import focal_length_px, look_at_optical, project_points
 
 W = 100
 GREY = (128, 128, 128)

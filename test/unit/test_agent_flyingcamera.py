@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
+from flycam_agent.common.geometry import focal_length_px, look_at_optical, matrix_to_quat, project_points, rot_z
 from flycam_agent.core.agent import AgentConfig, FlyingCamera, GoalResult, StepPhase
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.core.formation import GoalBranch, ring_neighbours
 from flycam_agent.core.noise import DetectionStatus
-from flycam_agent.geometry import focal_length_px, look_at_optical, matrix_to_quat, project_points, rot_z
 
 N = 6
 L = 15.0

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from flycam_agent.common.geometry import look_at_optical, matrix_to_quat, rot_z
 from flycam_agent.core.noise import DetectionStatus, NoisyDetection
 from flycam_agent.core.thrust import VisionThrust, ground_axes, thrust_direction, thrust_gain
-from flycam_agent.geometry import look_at_optical, matrix_to_quat, rot_z
 
 SIGMA_M = 50.0
 ALPHA = 0.05

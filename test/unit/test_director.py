@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from flycam_agent.geometry import look_at_optical, project_points
+from flycam_agent.common.geometry import look_at_optical, project_points
 from flycam_tools.director import (
     RELAX_ADJACENT,
     RELAX_ANGLE,

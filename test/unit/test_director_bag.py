@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from flycam_agent.geometry import look_at_optical, project_points
+from flycam_agent.common.geometry import look_at_optical, project_points
 from flycam_tools import director
 from flycam_tools.bag import agent_namespace, open_run_writer, stamp_message, write_detections, write_ground_truth
 from flycam_tools.frames import frame_layout, synthetic_view

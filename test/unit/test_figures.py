@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 import flycam_tools
+from flycam_agent.common.geometry import look_at_optical
+from flycam_agent.common.scenario import Scenario, agent_config
 from flycam_agent.core.agent import AgentConfig, FlyingCamera
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.core.extensions import (
@@ -23,8 +25,6 @@ from flycam_agent.core.extensions import (
 )
 from flycam_agent.core.formation import ring_neighbours
 from flycam_agent.core.noise import DetectionStatus
-from flycam_agent.geometry import look_at_optical
-from flycam_agent.scenario import Scenario, agent_config
 from flycam_tools import figures
 from flycam_tools.sweep import cache_key, load_sweep, sweep_file
 

@@ -17,7 +17,7 @@ from bagfixtures import (
     border_case_ground_truth,
 )
 
-from flycam_agent.geometry import focal_length_px, look_at_optical
+from flycam_agent.common.geometry import focal_length_px, look_at_optical
 from flycam_tools.metrics import (
     DETECTED,
     MISSING,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from bagfixtures import DOWN, UP, border_case_ground_truth
 
-from flycam_agent.geometry import focal_length_px, look_at_optical
+from flycam_agent.common.geometry import focal_length_px, look_at_optical
 from flycam_tools.metrics import formation_speed, view_ratio
 from flycam_tools.plots import (
     choose_view_rows,

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from flycam_agent.scenario import PRESETS, Scenario, ScenarioError, load_scenario, scenario_to_yaml
+from flycam_agent.common.scenario import PRESETS, Scenario, ScenarioError, load_scenario, scenario_to_yaml
 
 
 @pytest.mark.parametrize("preset", PRESETS)

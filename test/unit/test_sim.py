@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from flycam_agent.scenario import load_scenario
+from flycam_agent.common.scenario import load_scenario
 from flycam_tools import sim
 
 

@@ -8,15 +8,15 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from flycam_agent.geometry import look_at_optical, pixel_to_centred, rot_z
-from flycam_world.core.cameras import (
+from flycam_agent.common.geometry import look_at_optical, pixel_to_centred, rot_z
+from flycam_world.pybullet.cameras import (
     CameraModel,
     camera_pose,
     mounting_rotation,
     project_target,
     render_rgb,
 )
-from flycam_world.core.scene import World, WorldConfig, ground_texture
+from flycam_world.pybullet.world import World, WorldConfig, ground_texture
 
 BLOB_TOLERANCE_PX = 1.5
 # local red threshold (the agent's detector is written elsewhere): saturated red, shading allowed

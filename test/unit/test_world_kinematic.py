@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
+from flycam_agent.common.geometry import look_at_optical, quat_to_matrix, rot_z, yaw_of
+from flycam_agent.common.scenario import Scenario
 from flycam_agent.core.detection import detect_target, red_mask
-from flycam_agent.geometry import look_at_optical, quat_to_matrix, rot_z, yaw_of
-from flycam_agent.scenario import Scenario
 from flycam_world.core.silhouette import cube_corners, ideal_detection
-from flycam_world.kinematic import (
+from flycam_world.kinematic.world import (
     KinematicConfig,
     KinematicGoal,
     KinematicWorld,
@@ -38,7 +38,7 @@ def _goal(position: list[float], heading: list[float] | None = None) -> Kinemati
 
 
 def test_importing_the_kinematic_world_never_imports_pybullet() -> None:
-    code = ("import sys, flycam_world.kinematic; "
+    code = ("import sys, flycam_world.kinematic.world; "
             "sys.exit(1 if any(m.split('.')[0] == 'pybullet' for m in sys.modules) else 0)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 
@@ -73,7 +73,7 @@ def test_start_state_eq11_and_target_on_every_optical_axis(n: int) -> None:
 
 
 def test_formation_positions_and_takeoff_yaw_match_the_pybullet_world() -> None:
-    from flycam_world.core import scene
+    from flycam_world.pybullet import world as scene
 
     for n in (3, 6, 10):
         np.testing.assert_array_equal(formation_positions(n, 15.0, 10.0), scene.formation_positions(n, 15.0, 10.0))
@@ -89,7 +89,7 @@ def test_formation_positions_and_takeoff_yaw_match_the_pybullet_world() -> None:
 
 @pytest.mark.parametrize("yaw_mode", ["velocity", "target"])
 def test_mountings_and_first_images_equal_the_pybullet_world(yaw_mode: str) -> None:
-    from flycam_world.core.scene import World, WorldConfig
+    from flycam_world.pybullet.world import World, WorldConfig
 
     kinematic = KinematicWorld(KinematicConfig(takeoff_yaw=yaw_mode))
     seen = kinematic.sense()
@@ -107,8 +107,8 @@ def test_mountings_and_first_images_equal_the_pybullet_world(yaw_mode: str) -> N
 
 
 def test_target_polygon_matches_pybullet_from_random_poses() -> None:
-    from flycam_world.core.cameras import render_rgb
-    from flycam_world.core.scene import World, WorldConfig
+    from flycam_world.pybullet.cameras import render_rgb
+    from flycam_world.pybullet.world import World, WorldConfig
 
     rng = np.random.default_rng(SEED)
     with World(WorldConfig(camera_mode="rendered")) as reference:

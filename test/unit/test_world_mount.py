@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from flycam_agent.common.geometry import look_at_optical, matrix_to_quat, quat_to_matrix, rot_z, yaw_of
 from flycam_agent.core.thrust import ground_axes
-from flycam_agent.geometry import look_at_optical, matrix_to_quat, quat_to_matrix, rot_z, yaw_of
 from flycam_world.core.mount import CAMERA_MOUNTS, CameraMount
-from flycam_world.core.scene import DroneGoal, World, WorldConfig
-from flycam_world.kinematic import KinematicConfig, KinematicGoal, KinematicWorld
+from flycam_world.kinematic.world import KinematicConfig, KinematicGoal, KinematicWorld
+from flycam_world.pybullet.world import DroneGoal, World, WorldConfig
 
 SEED = 20261215
 EYE = np.array([15.0, 0.0, 10.0])

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from flycam_agent.geometry import project_points, quat_to_matrix, yaw_of
-from flycam_world.core.scene import DroneGoal, World, WorldConfig, formation_positions
+from flycam_agent.common.geometry import project_points, quat_to_matrix, yaw_of
 from flycam_world.core.sensors import SensorNoise, proximity_readings
+from flycam_world.pybullet.world import DroneGoal, World, WorldConfig, formation_positions
 
 DK = 0.04
 
@@ -269,7 +269,7 @@ def test_vectorised_controller_gives_the_per_drone_ground_truth(
     monkeypatch: pytest.MonkeyPatch, n: int, wind: tuple[float, float, float]
 ) -> None:
     """The World flies all drones' controllers at once by default; bit for bit what drone by drone gives."""
-    from flycam_world.core import quadrotor
+    from flycam_world.pybullet import quadrotor
 
     assert quadrotor.VECTORISED_CONTROL  # the World's default path
     config = WorldConfig(n_cameras=n, camera_mode="projection", trajectory="ST", wind=wind)

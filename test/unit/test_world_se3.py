@@ -8,16 +8,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from flycam_agent.geometry import quat_to_matrix, rot_z, yaw_of
-from flycam_world.core.quadrotor import (
-    Quadrotor,
-    TrackingSetpoint,
-    configure_physics,
-    physics_period,
-    rotations_of_quaternions,
-    run_control_step,
-    substeps_for_rate,
-)
+from flycam_agent.common.geometry import quat_to_matrix, rot_z, yaw_of
 from flycam_world.core.se3 import (
     QuadrotorParams,
     RigidBodyState,
@@ -31,6 +22,15 @@ from flycam_world.core.se3 import (
     se3_control,
     se3_control_batch,
     wrench_from_rotor_thrusts,
+)
+from flycam_world.pybullet.quadrotor import (
+    Quadrotor,
+    TrackingSetpoint,
+    configure_physics,
+    physics_period,
+    rotations_of_quaternions,
+    run_control_step,
+    substeps_for_rate,
 )
 
 DK = 0.04

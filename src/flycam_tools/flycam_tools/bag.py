@@ -36,7 +36,7 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from flycam_agent.geometry import FloatArray, matrix_to_quat, quat_to_matrix
+from flycam_agent.common.geometry import FloatArray, matrix_to_quat, quat_to_matrix
 from flycam_tools.errors import BagError, MessageDefinitionError
 from flycam_tools.metrics import DETECTED, MISSING, DetectionSeries, GroundTruthSeries
 

@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from flycam_agent.scenario import (
+from flycam_agent.common.scenario import (
     CAMERA_MODES,
     CAMERA_MOUNTS,
     HEADING_MODES,

@@ -61,7 +61,7 @@ import numpy as np
 import yaml
 from rosbags.rosbag2 import Reader, ReaderError
 
-from flycam_agent.geometry import FloatArray
+from flycam_agent.common.geometry import FloatArray
 from flycam_tools.bag import NS_PER_S, RunRecord, flycam_typestore, read_run
 from flycam_tools.errors import BagError, FlycamError
 from flycam_tools.frames import TileInfo, UInt8Image, compose_frame, frame_layout, synthetic_view

@@ -33,7 +33,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import flycam_tools
-from flycam_agent.scenario import Scenario
+from flycam_agent.common.scenario import Scenario
 from flycam_tools.errors import FlycamError
 from flycam_tools.metrics import turn_response, turn_steps
 from flycam_tools.sweep import DEFAULT_CACHE, Sweep, cache_key, load_sweep, run_sweep, sweep_file

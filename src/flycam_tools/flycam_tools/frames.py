@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flycam_agent.geometry import FloatArray, project_points
+from flycam_agent.common.geometry import FloatArray, project_points
 
 __all__ = [
     "DEFAULT_SCALE",

@@ -30,7 +30,7 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from flycam_agent import ros_io
+from flycam_agent.ros import ros_io
 from flycam_msgs.msg import Detection, WorldState
 from flycam_tools.live_metrics import DEFAULT_LAG_STEPS, LiveJudge, StepRatio, ground_truth_row
 

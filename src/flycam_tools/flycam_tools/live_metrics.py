@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from flycam_agent.geometry import quat_to_matrix
+from flycam_agent.common.geometry import quat_to_matrix
 from flycam_tools.metrics import (
     DETECTED,
     DROPPED,

@@ -21,7 +21,7 @@ Choices written down here (SPEC 7 leaves them open):
   target speed is ``|v_t,xy|`` (cf. paper Fig. 9).
 - A camera with no detection message at a step (``MISSING``) counts as not detecting.
 
-Pure numpy (+ :mod:`flycam_agent.geometry`): no rclpy, no rosbags, no message types.
+Pure numpy (+ :mod:`flycam_agent.common.geometry`): no rclpy, no rosbags, no message types.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from flycam_agent.geometry import FloatArray, in_image, project_points
+from flycam_agent.common.geometry import FloatArray, in_image, project_points
 
 __all__ = [
     "DETECTED",

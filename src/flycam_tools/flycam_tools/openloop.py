@@ -1,6 +1,6 @@
 """Open-loop regression of the agents against a recorded run (``flycam-replay BAG --open-loop``).
 
-Fresh agent processes (one per drone, ``python -m flycam_agent.node``, the scenario from the
+Fresh agent processes (one per drone, ``python -m flycam_agent.ros.node``, the scenario from the
 bag's metadata plus the ``--set`` overrides) are fed the recorded inputs of every step and their
 outputs are compared, field by field and exactly, with the recorded ones:
 
@@ -53,9 +53,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 
 import flycam_tools
-from flycam_agent import ros_io
-from flycam_agent.ros_io import drone_topic
-from flycam_agent.scenario import STABILISED_MOUNTS, Scenario, ScenarioError, load_scenario, scenario_to_yaml
+from flycam_agent.common.scenario import STABILISED_MOUNTS, Scenario, ScenarioError, load_scenario, scenario_to_yaml
+from flycam_agent.ros import ros_io
+from flycam_agent.ros.ros_io import drone_topic
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare
 from flycam_tools.bag import CLOCK_TOPIC, NS_PER_S, SCENARIO_KEY, RunWriter, flycam_typestore
 from flycam_tools.compare import Difference, first_difference, format_value
@@ -73,7 +73,7 @@ __all__ = [
 ]
 
 OUTPUT_SUFFIX = "_openloop"
-AGENT_MODULE = "flycam_agent.node"
+AGENT_MODULE = "flycam_agent.ros.node"
 AGENT_OUTPUTS: tuple[tuple[str, str], ...] = (
     (ros_io.PREDICTED, "flycam_msgs/msg/VelocityShare"),
     (ros_io.CONSENSUS, "flycam_msgs/msg/VelocityShare"),

@@ -22,7 +22,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from flycam_agent.geometry import FloatArray
+from flycam_agent.common.geometry import FloatArray
 from flycam_tools.metrics import GroundTruthSeries, IntArray
 
 __all__ = [

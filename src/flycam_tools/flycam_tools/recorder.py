@@ -37,8 +37,8 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 import flycam_tools
-from flycam_agent import ros_io
-from flycam_agent.scenario import STABILISED_MOUNTS, Scenario, scenario_to_yaml
+from flycam_agent.common.scenario import STABILISED_MOUNTS, Scenario, scenario_to_yaml
+from flycam_agent.ros import ros_io
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare, WorldState
 from flycam_tools.bag import RunWriter
 from flycam_tools.errors import FlycamError

@@ -20,14 +20,14 @@ from typing import Any
 
 import numpy as np
 
+from flycam_agent.common.geometry import FloatArray, quat_to_matrix
+from flycam_agent.common.scenario import Scenario, agent_config, message_loss
 from flycam_agent.core.agent import FlyingCamera
 from flycam_agent.core.detection import TargetDetection
-from flycam_agent.geometry import FloatArray, quat_to_matrix
-from flycam_agent.scenario import Scenario, agent_config, message_loss
 from flycam_tools.metrics import DetectionSeries, GroundTruthSeries
-from flycam_world.bridge import world_config
-from flycam_world.core.scene import DroneGoal, GroundTruth, World
+from flycam_world.core.config import world_config
 from flycam_world.core.silhouette import TargetSilhouette
+from flycam_world.pybullet.world import DroneGoal, GroundTruth, World
 
 __all__ = ["RunArrays", "detection_of_projection", "run_reference"]
 

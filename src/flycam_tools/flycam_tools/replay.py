@@ -65,7 +65,7 @@ from rclpy.utilities import remove_ros_args
 from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 
-from flycam_agent import ros_io
+from flycam_agent.ros import ros_io
 
 # The bag module's path checks and its list of errors of broken bags, so that replay reports a
 # bad bag in the same words as the judge (flycam_tools.bag has no public reader of raw messages).

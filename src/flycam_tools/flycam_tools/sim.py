@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from flycam_agent.scenario import Scenario, ScenarioError, scenario_to_yaml
+from flycam_agent.common.scenario import Scenario, ScenarioError, scenario_to_yaml
 from flycam_tools.cli import add_scenario_arguments, scenario_from_args
 from flycam_tools.metrics import summarise
 from flycam_tools.reference import RunArrays, run_reference

@@ -38,7 +38,7 @@ from typing import Any
 import yaml
 
 import flycam_tools
-from flycam_agent.scenario import Scenario, ScenarioError, from_mapping, load_scenario
+from flycam_agent.common.scenario import Scenario, ScenarioError, from_mapping, load_scenario
 from flycam_tools.errors import FlycamError
 from flycam_tools.metrics import SUMMARY_KEYS, summarise
 from flycam_tools.reference import run_reference

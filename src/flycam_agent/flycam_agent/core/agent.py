@@ -29,6 +29,7 @@ from enum import Enum
 
 import numpy as np
 
+from flycam_agent.common.geometry import FloatArray, quat_to_matrix
 from flycam_agent.core.checks import as_quaternion, as_rotation, as_vector3
 from flycam_agent.core.detection import TargetDetection, detect_target
 from flycam_agent.core.extensions import (
@@ -52,7 +53,6 @@ from flycam_agent.core.formation import (
 )
 from flycam_agent.core.noise import DetectionNoise, DetectionStatus, NoisyDetection
 from flycam_agent.core.thrust import ThrustResult, VisionThrust, horizontal_unit
-from flycam_agent.geometry import FloatArray, quat_to_matrix
 
 __all__ = ["AgentConfig", "FlyingCamera", "GoalResult", "PredictResult", "StepPhase"]
 

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from flycam_agent.geometry import FloatArray
+from flycam_agent.common.geometry import FloatArray
 
 __all__ = ["ROTATION_TOLERANCE", "as_finite_float", "as_quaternion", "as_rotation", "as_vector3"]
 

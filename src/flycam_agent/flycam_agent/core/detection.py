@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flycam_agent.geometry import pixel_to_centred
+from flycam_agent.common.geometry import pixel_to_centred
 
 __all__ = [
     "RED_HUE_HIGH_MIN",

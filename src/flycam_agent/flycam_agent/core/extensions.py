@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from flycam_agent.geometry import FloatArray
+from flycam_agent.common.geometry import FloatArray
 
 __all__ = [
     "CENTRE_GAIN_M",

@@ -23,9 +23,9 @@ from enum import IntEnum
 
 import numpy as np
 
+from flycam_agent.common.geometry import FloatArray
 from flycam_agent.core.checks import as_finite_float, as_vector3
 from flycam_agent.core.thrust import horizontal_unit
-from flycam_agent.geometry import FloatArray
 
 __all__ = [
     "CIRCLE_COINCIDENT_DISTANCE",

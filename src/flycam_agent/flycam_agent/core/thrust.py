@@ -34,9 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flycam_agent.common.geometry import FloatArray, quat_to_matrix
 from flycam_agent.core.checks import as_quaternion, as_rotation, as_vector3
 from flycam_agent.core.noise import NoisyDetection
-from flycam_agent.geometry import FloatArray, quat_to_matrix
 
 __all__ = [
     "HORIZONTAL_DEGENERATE_NORM",

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flycam_agent.geometry import FloatArray, look_at_optical, matrix_to_quat, quat_to_matrix, rot_z, yaw_of
+from flycam_agent.common.geometry import FloatArray, look_at_optical, matrix_to_quat, quat_to_matrix, rot_z, yaw_of
 
 __all__ = ["CAMERA_MOUNTS", "STABILISED_MOUNTS", "CameraMount", "MountReading"]
 

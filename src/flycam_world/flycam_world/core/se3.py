@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from flycam_agent.geometry import FloatArray
+from flycam_agent.common.geometry import FloatArray
 
 __all__ = [
     "QUADROTOR_CONFIGURATIONS",

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flycam_agent.geometry import FloatArray, matrix_to_quat
+from flycam_agent.common.geometry import FloatArray, matrix_to_quat
 
 from .se3 import RigidBodyState
 

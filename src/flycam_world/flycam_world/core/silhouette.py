@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from flycam_agent.geometry import FloatArray, project_points
+from flycam_agent.common.geometry import FloatArray, project_points
 
 __all__ = ["NEAR_CLIP_M", "TargetSilhouette", "cube_corners", "ideal_detection", "silhouette_mask", "target_mask"]
 

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flycam_agent.geometry import FloatArray
+from flycam_agent.common.geometry import FloatArray
 
 __all__ = [
     "CONTROL_PERIOD_S",

@@ -23,8 +23,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from flycam_agent.geometry import FloatArray
-from flycam_agent.scenario import Scenario, ScenarioError, from_mapping
+from flycam_agent.common.geometry import FloatArray
+from flycam_agent.common.scenario import Scenario, ScenarioError, from_mapping
 
 __all__ = [
     "GROUND_TRUTH_TOPIC",
@@ -125,7 +125,7 @@ def declare_scenario(node: Node) -> Scenario:
     The values come from the scenario params file (``--params-file``, shared under ``/**``).
     Raises :class:`ScenarioError` with one line on a bad value.
     """
-    from flycam_agent.scenario import _FIELD_TYPES  # the one table of field types
+    from flycam_agent.common.scenario import _FIELD_TYPES  # the one table of field types
 
     values: dict[str, Any] = {}
     defaults = Scenario()

@@ -22,7 +22,7 @@ the recorder still holds every step before the next one is published. The end of
 wall-clock time per step of each phase (flying, sensing, waiting for images, publishing, waiting
 for the agents, waiting for the recorder).
 
-    python -m flycam_world.node --ros-args --params-file scenario.yaml -p use_sim_time:=true
+    python -m flycam_world.ros.node --ros-args --params-file scenario.yaml -p use_sim_time:=true
 """
 
 from __future__ import annotations
@@ -44,14 +44,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
-from flycam_agent import ros_io
-from flycam_agent.geometry import quat_to_matrix
-from flycam_agent.ros_io import InputError, drone_topic
-from flycam_agent.scenario import STABILISED_MOUNTS
+from flycam_agent.common.geometry import quat_to_matrix
+from flycam_agent.common.scenario import STABILISED_MOUNTS
+from flycam_agent.ros import ros_io
+from flycam_agent.ros.ros_io import InputError, drone_topic
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, WorldState
-from flycam_world.bridge import world_config
-from flycam_world.core.scene import AgentObservation, DroneGoal, GroundTruth, World
-from flycam_world.render_pool import AUTO_RENDER_WORKERS, default_render_workers
+from flycam_world.core.config import world_config
+from flycam_world.pybullet.render_pool import AUTO_RENDER_WORKERS, default_render_workers
+from flycam_world.pybullet.world import AgentObservation, DroneGoal, GroundTruth, World
 
 __all__ = ["RENDER_WORKERS_ENV", "StepProfile", "WorldNode", "main", "render_workers_setting"]
 

@@ -2,7 +2,7 @@
 
 A second world implementation with no pybullet import anywhere on its path: kinematic
 point-mass drones, OpenCV-drawn projection cameras (docs/SECOND_WORLD.md). It honours
-docs/INTERFACES.md exactly like the pybullet world node (``flycam_world.node``), so the unchanged
+docs/INTERFACES.md exactly like the pybullet world node (``flycam_world.ros.node``), so the unchanged
 agents and recorder run against it:
 
 - publishes ``camera/mounting`` for every drone (latched) at start-up;
@@ -19,7 +19,7 @@ Parameters: the scenario (``ros_io.declare_scenario``), ``start_timeout`` (doubl
 ``wait_for_recorder`` (bool) and ``lag_time_constant`` (double, s; 0 puts every drone on its goal
 each step).
 
-    python -m flycam_world.kinematic_node --ros-args --params-file scenario.yaml -p use_sim_time:=true
+    python -m flycam_world.ros.kinematic_node --ros-args --params-file scenario.yaml -p use_sim_time:=true
 """
 
 from __future__ import annotations
@@ -41,12 +41,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
-from flycam_agent import ros_io
-from flycam_agent.geometry import quat_to_matrix
-from flycam_agent.ros_io import InputError, drone_topic
-from flycam_agent.scenario import STABILISED_MOUNTS
+from flycam_agent.common.geometry import quat_to_matrix
+from flycam_agent.common.scenario import STABILISED_MOUNTS
+from flycam_agent.ros import ros_io
+from flycam_agent.ros.ros_io import InputError, drone_topic
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, WorldState
-from flycam_world.kinematic import DroneReading, KinematicGoal, KinematicTruth, KinematicWorld, kinematic_config
+from flycam_world.kinematic.world import DroneReading, KinematicGoal, KinematicTruth, KinematicWorld, kinematic_config
 
 __all__ = ["KinematicWorldNode", "camera_info_msg", "main"]
 
@@ -300,7 +300,7 @@ class KinematicWorldNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``python -m flycam_world.kinematic_node``: runs the trajectory to its end, then exits
+    """Entry point ``python -m flycam_world.ros.kinematic_node``: runs the trajectory to its end, then exits
     (0; 1 on a failed start; 2 on a bad scenario)."""
     rclpy.init(args=args)
     node: KinematicWorldNode | None = None

@@ -47,7 +47,7 @@ that look at it (measured). :class:`VisualScene` describes what is drawn and
 :func:`build_render_replica` rebuilds it in another pybullet client (ground and target with
 :func:`build_visual_scene`, drones with :class:`~.quadrotor.Quadrotor`: the world's own
 functions, in the world's creation order), so render worker processes
-(:mod:`flycam_world.render_pool`, ``World(..., render_workers=W)``) give the same images bit for
+(:mod:`flycam_world.pybullet.render_pool`, ``World(..., render_workers=W)``) give the same images bit for
 bit once they hold the same :class:`ScenePose`. With workers, :meth:`World.apply` hands the poses
 of the new step to the pool at once, and :meth:`World.images_as_ready` yields each image as soon
 as it is rendered.
@@ -69,13 +69,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from flycam_agent.common.geometry import FloatArray, matrix_to_quat
 from flycam_agent.core.formation import ring_neighbours
-from flycam_agent.geometry import FloatArray, matrix_to_quat
-from flycam_world.core._pybullet import p
-
-from .cameras import CAMERA_MODES, CameraModel, render_rgb
-from .mount import CAMERA_MOUNTS, CameraMount, MountReading
-from .quadrotor import (
+from flycam_world.core.mount import CAMERA_MOUNTS, CameraMount, MountReading
+from flycam_world.core.se3 import QuadrotorParams
+from flycam_world.core.sensors import Odometry, SensorNoise, odometry_from_state, proximity_readings
+from flycam_world.core.silhouette import TargetSilhouette, ideal_detection
+from flycam_world.core.trajectories import CONTROL_PERIOD_S, Trajectory, load_trajectory
+from flycam_world.pybullet._pybullet import p
+from flycam_world.pybullet.cameras import CAMERA_MODES, CameraModel, render_rgb
+from flycam_world.pybullet.quadrotor import (
     DEFAULT_BODY_HALF_EXTENTS_M,
     Quadrotor,
     TrackingSetpoint,
@@ -83,13 +86,9 @@ from .quadrotor import (
     physics_period,
     run_control_step,
 )
-from .se3 import QuadrotorParams
-from .sensors import Odometry, SensorNoise, odometry_from_state, proximity_readings
-from .silhouette import TargetSilhouette, ideal_detection
-from .trajectories import CONTROL_PERIOD_S, Trajectory, load_trajectory
 
 if TYPE_CHECKING:  # render_pool builds on this module; World imports it only when it is used
-    from flycam_world.render_pool import RenderPool
+    from flycam_world.pybullet.render_pool import RenderPool
 
 TAKEOFF_YAWS = ("velocity", "target")
 
@@ -648,7 +647,7 @@ class World:
                 control_period=config.control_period,
             )
             if render_workers > 0 and config.camera_mode == "rendered":
-                from flycam_world.render_pool import RenderPool  # builds on this module
+                from flycam_world.pybullet.render_pool import RenderPool  # builds on this module
 
                 self._pool = RenderPool(self.visual_scene, self.camera, render_workers)
         except Exception:

@@ -2,7 +2,7 @@
 
 Start one per drone, identity from the namespace::
 
-    ros2-less:  python -m flycam_agent.node --ros-args -r __ns:=/fc3 --params-file scenario.yaml \
+    ros2-less:  python -m flycam_agent.ros.node --ros-args -r __ns:=/fc3 --params-file scenario.yaml \
                     -p use_sim_time:=true
 
 Subscribes only to its own sensors (image or projection, camera info, camera mounting, odometry,
@@ -32,14 +32,14 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
-from flycam_agent import ros_io
+from flycam_agent.common.geometry import quat_to_matrix
+from flycam_agent.common.scenario import STABILISED_MOUNTS, agent_config, message_loss
 from flycam_agent.core.agent import FlyingCamera, GoalResult, PredictResult
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.core.formation import ring_neighbours
 from flycam_agent.core.noise import DetectionStatus
-from flycam_agent.geometry import quat_to_matrix
-from flycam_agent.ros_io import InputError, drone_topic
-from flycam_agent.scenario import STABILISED_MOUNTS, agent_config, message_loss
+from flycam_agent.ros import ros_io
+from flycam_agent.ros.ros_io import InputError, drone_topic
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare
 
 __all__ = ["AgentNode", "image_to_array", "main"]
@@ -466,7 +466,7 @@ class AgentNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point ``agent`` (console script) and ``python -m flycam_agent.node``."""
+    """Entry point ``agent`` (console script) and ``python -m flycam_agent.ros.node``."""
     rclpy.init(args=args)
     node: AgentNode | None = None
     try:

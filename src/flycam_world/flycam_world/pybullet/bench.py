@@ -1,6 +1,6 @@
 """Time per control step of the world (sense + apply), printed, for both camera modes.
 
-Run: ``python -m flycam_world.core.bench [--cameras 12] [--steps 50]``. The goals keep every
+Run: ``python -m flycam_world.pybullet.bench [--cameras 12] [--steps 50]``. The goals keep every
 drone on its start velocity (what a formation on LT roughly does), so the numbers include the
 controller, ``physics_substeps`` pybullet steps, sensors and, in "rendered" mode, N renders.
 """
@@ -13,8 +13,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .cameras import CAMERA_MODES
-from .scene import DroneGoal, World, WorldConfig
+from flycam_world.pybullet.cameras import CAMERA_MODES
+from flycam_world.pybullet.world import DroneGoal, World, WorldConfig
 
 __all__ = ["benchmark", "main"]
 
@@ -52,7 +52,7 @@ def benchmark(config: WorldConfig, steps: int) -> dict[str, float]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point: print the time per step of each camera mode."""
-    parser = argparse.ArgumentParser(prog="python -m flycam_world.core.bench", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m flycam_world.pybullet.bench", description=__doc__)
     parser.add_argument("--cameras", type=int, default=DEFAULT_CAMERAS, help="number of drones N")
     parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="control steps to time")
     args = parser.parse_args(argv)

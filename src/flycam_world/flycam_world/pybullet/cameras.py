@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flycam_agent.geometry import FloatArray, focal_length_px, in_image, look_at_optical, project_points
-from flycam_world.core._pybullet import p
+from flycam_agent.common.geometry import FloatArray, focal_length_px, in_image, look_at_optical, project_points
+from flycam_world.pybullet._pybullet import p
 
 __all__ = [
     "CAMERA_MODES",

@@ -27,10 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flycam_agent.geometry import FloatArray, matrix_to_quat, quat_to_matrix, rot_z
-from flycam_world.core._pybullet import p
-
-from .se3 import (
+from flycam_agent.common.geometry import FloatArray, matrix_to_quat, quat_to_matrix, rot_z
+from flycam_world.core.se3 import (
     QuadrotorParams,
     RigidBodyState,
     _limit_wrench_rows,
@@ -40,6 +38,7 @@ from .se3 import (
     limit_wrench,
     se3_control,
 )
+from flycam_world.pybullet._pybullet import p
 
 __all__ = [
     "DEFAULT_BODY_HALF_EXTENTS_M",

@@ -46,10 +46,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from flycam_agent.geometry import FloatArray
-from flycam_world.core._pybullet import p
-from flycam_world.core.cameras import CameraModel, render_rgb
-from flycam_world.core.scene import ScenePose, VisualScene, build_render_replica, place_bodies
+from flycam_agent.common.geometry import FloatArray
+from flycam_world.pybullet._pybullet import p
+from flycam_world.pybullet.cameras import CameraModel, render_rgb
+from flycam_world.pybullet.world import ScenePose, VisualScene, build_render_replica, place_bodies
 
 __all__ = [
     "AUTO_RENDER_WORKERS",

@@ -1,7 +1,7 @@
 """The kinematic world: a second implementation of "everything else" around the agents, without pybullet.
 
 Pure core (no rclpy, no message types, no pybullet): numpy, OpenCV and the flycam geometry helpers.
-:mod:`flycam_world.kinematic_node` is its ROS adapter; it honours the same topic contract
+:mod:`flycam_world.ros.kinematic_node` is its ROS adapter; it honours the same topic contract
 (docs/INTERFACES.md) as the pybullet world node, so the unchanged agents fly in it. See
 docs/SECOND_WORLD.md.
 
@@ -45,14 +45,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from flycam_agent.core.formation import ring_neighbours
-from flycam_agent.geometry import (
+from flycam_agent.common.geometry import (
     FloatArray,
     focal_length_px,
     matrix_to_quat,
     rot_z,
 )
-from flycam_agent.scenario import Scenario
+from flycam_agent.common.scenario import Scenario
+from flycam_agent.core.formation import ring_neighbours
 from flycam_world.core.mount import CAMERA_MOUNTS, CameraMount
 from flycam_world.core.sensors import Odometry, SensorNoise, proximity_readings
 from flycam_world.core.silhouette import NEAR_CLIP_M, TargetSilhouette, ideal_detection, target_mask

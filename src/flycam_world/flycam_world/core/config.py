@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from flycam_agent.scenario import Scenario
-from flycam_world.core.scene import WorldConfig
+from flycam_agent.common.scenario import Scenario
+from flycam_world.pybullet.world import WorldConfig
 
 __all__ = ["world_config"]
 
