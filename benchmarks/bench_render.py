@@ -22,9 +22,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from flycam_world.core.world import DroneGoal, WorldConfig
 from flycam_world.pybullet.cameras import render_rgb
 from flycam_world.pybullet.render_pool import RenderPool
-from flycam_world.pybullet.world import DroneGoal, World, WorldConfig
+from flycam_world.pybullet.world import World
 
 __all__ = ["main", "time_rendering", "time_world_steps"]
 

@@ -24,9 +24,11 @@ import pytest
 
 from flycam_agent.common.geometry import look_at_optical
 from flycam_agent.common.scenario import Scenario, scenario_to_yaml
+from flycam_world.core.world import DroneGoal, WorldConfig
 from flycam_world.pybullet.cameras import render_rgb
 from flycam_world.pybullet.render_pool import RenderPool, RenderPoolError, default_render_workers
-from flycam_world.pybullet.world import DroneGoal, ScenePose, World, WorldConfig
+from flycam_world.pybullet.scene import ScenePose
+from flycam_world.pybullet.world import World
 
 SEED = 11
 STEPS = 12
@@ -194,7 +196,9 @@ OWNER_SCRIPT = textwrap.dedent(
     import signal
     import time
 
-    from flycam_world.pybullet.world import World, WorldConfig
+    from flycam_world.core.world import WorldConfig
+
+    from flycam_world.pybullet.world import World
 
 
     def main():

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from flycam_agent.common.geometry import look_at_optical, pixel_to_centred, rot_z
+from flycam_world.core.world import WorldConfig
 from flycam_world.pybullet.cameras import (
     CameraModel,
     camera_pose,
@@ -16,7 +17,8 @@ from flycam_world.pybullet.cameras import (
     project_target,
     render_rgb,
 )
-from flycam_world.pybullet.world import World, WorldConfig, ground_texture
+from flycam_world.pybullet.scene import ground_texture
+from flycam_world.pybullet.world import World
 
 BLOB_TOLERANCE_PX = 1.5
 # local red threshold (the agent's detector is written elsewhere): saturated red, shading allowed

@@ -12,28 +12,23 @@ import pytest
 from flycam_agent.common.geometry import look_at_optical, quat_to_matrix, rot_z, yaw_of
 from flycam_agent.common.scenario import Scenario
 from flycam_agent.core.detection import detect_target, red_mask
+from flycam_world.core.config import world_config
 from flycam_world.core.silhouette import cube_corners, ideal_detection
-from flycam_world.kinematic.world import (
-    KinematicConfig,
-    KinematicGoal,
-    KinematicWorld,
-    formation_positions,
-    kinematic_config,
-    render_view,
-    takeoff_yaw,
-)
+from flycam_world.core.world import DroneGoal, WorldConfig, formation_positions, takeoff_yaw
+from flycam_world.kinematic.world import KinematicWorld, render_view
 
 DK = 0.04
 FOCAL = (100 / 2.0) / math.tan(math.pi / 10.0)
 SEED = 20240611
 
 
-def _projection_world(**changes: object) -> KinematicWorld:
-    return KinematicWorld(KinematicConfig(camera_mode="projection", **changes))  # type: ignore[arg-type]
+def _projection_world(lag_time_constant: float = 0.0, **changes: object) -> KinematicWorld:
+    return KinematicWorld(WorldConfig(camera_mode="projection", **changes),  # type: ignore[arg-type]
+                          lag_time_constant=lag_time_constant)
 
 
-def _goal(position: list[float], heading: list[float] | None = None) -> KinematicGoal:
-    return KinematicGoal(position=np.array(position), velocity=np.zeros(3),
+def _goal(position: list[float], heading: list[float] | None = None) -> DroneGoal:
+    return DroneGoal(position=np.array(position), velocity=np.zeros(3),
                          heading=np.array(heading if heading is not None else [1.0, 0.0, 0.0]))
 
 
@@ -72,16 +67,18 @@ def test_start_state_eq11_and_target_on_every_optical_axis(n: int) -> None:
         assert abs(r_wc[2, 0]) < 1e-12 and r_wc[2, 2] < 0.0
 
 
-def test_formation_positions_and_takeoff_yaw_match_the_pybullet_world() -> None:
-    from flycam_world.pybullet import world as scene
-
+def test_formation_positions_and_takeoff_yaw() -> None:
+    """Eq. 11 and the take-off yaw (one implementation, shared by both worlds: core/world.py)."""
     for n in (3, 6, 10):
-        np.testing.assert_array_equal(formation_positions(n, 15.0, 10.0), scene.formation_positions(n, 15.0, 10.0))
+        angles = 2.0 * math.pi * np.arange(n) / n
+        np.testing.assert_allclose(formation_positions(n, 15.0, 10.0),
+                                   np.column_stack([15 * np.cos(angles), 15 * np.sin(angles), np.full(n, 10.0)]),
+                                   atol=1e-12)
     rng = np.random.default_rng(SEED)
     for _ in range(20):
         start, velocity = rng.normal(size=3) * 10.0, rng.normal(size=3)
-        for mode in ("velocity", "target"):
-            assert takeoff_yaw(mode, start, velocity) == scene.takeoff_yaw(mode, start, velocity)
+        assert takeoff_yaw("velocity", start, velocity) == pytest.approx(math.atan2(velocity[1], velocity[0]))
+        assert takeoff_yaw("target", start, velocity) == pytest.approx(math.atan2(-start[1], -start[0]))
     assert takeoff_yaw("velocity", np.ones(3), np.zeros(3)) == 0.0
     with pytest.raises(ValueError, match="mode must be one of"):
         takeoff_yaw("north", np.ones(3), np.zeros(3))
@@ -89,9 +86,10 @@ def test_formation_positions_and_takeoff_yaw_match_the_pybullet_world() -> None:
 
 @pytest.mark.parametrize("yaw_mode", ["velocity", "target"])
 def test_mountings_and_first_images_equal_the_pybullet_world(yaw_mode: str) -> None:
-    from flycam_world.pybullet.world import World, WorldConfig
+    from flycam_world.core.world import WorldConfig
+    from flycam_world.pybullet.world import World
 
-    kinematic = KinematicWorld(KinematicConfig(takeoff_yaw=yaw_mode))
+    kinematic = KinematicWorld(WorldConfig(takeoff_yaw=yaw_mode))
     seen = kinematic.sense()
     with World(WorldConfig(takeoff_yaw=yaw_mode)) as reference:
         expected = reference.sense()
@@ -107,8 +105,9 @@ def test_mountings_and_first_images_equal_the_pybullet_world(yaw_mode: str) -> N
 
 
 def test_target_polygon_matches_pybullet_from_random_poses() -> None:
+    from flycam_world.core.world import WorldConfig
     from flycam_world.pybullet.cameras import render_rgb
-    from flycam_world.pybullet.world import World, WorldConfig
+    from flycam_world.pybullet.world import World
 
     rng = np.random.default_rng(SEED)
     with World(WorldConfig(camera_mode="rendered")) as reference:
@@ -269,7 +268,7 @@ def test_target_moves_along_the_trajectory_and_the_run_ends() -> None:
 
 
 def test_rendered_world_is_deterministic() -> None:
-    a, b = KinematicWorld(KinematicConfig()), KinematicWorld(KinematicConfig())
+    a, b = KinematicWorld(WorldConfig()), KinematicWorld(WorldConfig())
     for _ in range(2):
         for i in a.agent_ids:
             image_a, image_b = a.sense().agents[i].image, b.sense().agents[i].image
@@ -279,14 +278,15 @@ def test_rendered_world_is_deterministic() -> None:
         b.apply({})
 
 
-def test_kinematic_config_of_a_scenario() -> None:
+def test_world_config_of_a_scenario() -> None:
     scenario = Scenario(n_cameras=8, trajectory="ST", camera_mode="projection", seed=4, steps=30,
                         takeoff_yaw="target")
-    config = kinematic_config(scenario, lag_time_constant=0.2)
+    config = world_config(scenario)
     assert (config.n_cameras, config.trajectory, config.camera_mode, config.seed, config.steps) == (
         8, "ST", "projection", 4, 30)
-    assert config.takeoff_yaw == "target" and config.lag_time_constant == 0.2
-    assert KinematicWorld(config).total_steps == 30
+    assert config.takeoff_yaw == "target"
+    world = KinematicWorld(config, lag_time_constant=0.2)
+    assert world.total_steps == 30 and world.lag_time_constant == 0.2
 
 
 @pytest.mark.parametrize(
@@ -295,8 +295,6 @@ def test_kinematic_config_of_a_scenario() -> None:
         ({"n_cameras": 2}, "n_cameras must be an integer >= 3"),
         ({"n_cameras": True}, "n_cameras must be an integer"),
         ({"formation_radius": -1.0}, "formation_radius must be a positive"),
-        ({"lag_time_constant": -0.1}, "lag_time_constant must be a finite number >= 0"),
-        ({"lag_time_constant": math.nan}, "lag_time_constant must be a finite number >= 0"),
         ({"camera_mode": "stereo"}, "camera_mode must be one of"),
         ({"neighbours": 3}, "neighbours must be even"),
         ({"takeoff_yaw": "north"}, "takeoff_yaw must be one of"),
@@ -306,7 +304,13 @@ def test_kinematic_config_of_a_scenario() -> None:
 )
 def test_bad_config(changes: dict[str, object], match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        KinematicConfig(**changes)  # type: ignore[arg-type]
+        WorldConfig(**changes)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("lag", [-0.1, math.nan, True])
+def test_bad_lag(lag: float) -> None:
+    with pytest.raises(ValueError, match="lag_time_constant must be a finite number >= 0"):
+        KinematicWorld(WorldConfig(camera_mode="projection"), lag_time_constant=lag)
 
 
 def test_bad_world_inputs() -> None:
@@ -319,7 +323,7 @@ def test_bad_world_inputs() -> None:
     world = _projection_world()
     with pytest.raises(ValueError, match=r"unknown agent ids \[7\]"):
         world.apply({7: _goal([0.0, 0.0, 0.0])})
-    with pytest.raises(ValueError, match="must be a KinematicGoal"):
+    with pytest.raises(ValueError, match="must be a DroneGoal"):
         world.apply({1: (0.0, 0.0, 0.0)})  # type: ignore[dict-item]
     with pytest.raises(ValueError, match="position must be a finite 3-vector"):
         _goal([math.nan, 0.0, 0.0])

@@ -10,8 +10,9 @@ import pytest
 from flycam_agent.common.geometry import look_at_optical, matrix_to_quat, quat_to_matrix, rot_z, yaw_of
 from flycam_agent.core.thrust import ground_axes
 from flycam_world.core.mount import CAMERA_MOUNTS, CameraMount
-from flycam_world.kinematic.world import KinematicConfig, KinematicGoal, KinematicWorld
-from flycam_world.pybullet.world import DroneGoal, World, WorldConfig
+from flycam_world.core.world import DroneGoal, WorldConfig
+from flycam_world.kinematic.world import KinematicWorld
+from flycam_world.pybullet.world import World
 
 SEED = 20261215
 EYE = np.array([15.0, 0.0, 10.0])
@@ -103,8 +104,6 @@ def test_unknown_mount_is_a_one_line_error() -> None:
         CameraMount("gimbal", np.eye(3), EYE, TARGET)
     with pytest.raises(ValueError, match=r"WorldConfig\.camera_mount must be one of"):
         WorldConfig(camera_mount="gimbal")
-    with pytest.raises(ValueError, match=r"KinematicConfig\.camera_mount must be one of"):
-        KinematicConfig(camera_mount="gimbal")
 
 
 def _fly_pybullet(mode: str, steps: int) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
@@ -146,10 +145,10 @@ def test_pybullet_world_rigid_camera_is_the_body_fixed_one() -> None:
 
 @pytest.mark.parametrize("mode", CAMERA_MOUNTS)
 def test_kinematic_world_camera_follows_its_mount(mode: str) -> None:
-    world = KinematicWorld(KinematicConfig(n_cameras=4, camera_mode="projection", camera_mount=mode))
+    world = KinematicWorld(WorldConfig(n_cameras=4, camera_mode="projection", camera_mount=mode))
     before = world.sense().ground_truth.camera_orientations.copy()
     turn = np.array([math.cos(1.0), math.sin(1.0), 0.0])
-    world.apply({i: KinematicGoal(position=np.zeros(3), velocity=np.zeros(3), heading=turn)
+    world.apply({i: DroneGoal(position=np.zeros(3), velocity=np.zeros(3), heading=turn)
                  for i in world.agent_ids})
     obs = world.sense()
     after = obs.ground_truth.camera_orientations

@@ -9,7 +9,8 @@ import pytest
 
 from flycam_agent.common.geometry import project_points, quat_to_matrix, yaw_of
 from flycam_world.core.sensors import SensorNoise, proximity_readings
-from flycam_world.pybullet.world import DroneGoal, World, WorldConfig, formation_positions
+from flycam_world.core.world import DroneGoal, WorldConfig, formation_positions
+from flycam_world.pybullet.world import World
 
 DK = 0.04
 

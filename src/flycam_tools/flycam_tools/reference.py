@@ -1,39 +1,40 @@
-"""The single-process reference loop: the world core and N agent cores in lockstep, no DDS.
+"""The single-process reference loop: a world and N agent schedulers in lockstep, no DDS.
 
-Each step runs exactly the rounds of the distributed system (docs/INTERFACES.md), with the same
-inputs in the same order, so both give the same numbers:
+Each step runs exactly the rounds of the distributed system (docs/INTERFACES.md), through the same
+:class:`~flycam_agent.core.scheduler.AgentScheduler` the agent node drives, with the same inputs:
 
-1. the world senses (images or projections, odometry, neighbour readings, ground truth);
-2. every agent predicts v'_i(k) (Eq. 1-4);
-3. every agent averages its neighbours' v'_j(k) (Eq. 5), in neighbour order;
-4. every agent decides its goal (Eq. 6-10) from its neighbours' v_j(k);
-5. the world flies the goals for one control period.
+1. the world senses (images or the ideal detector, odometry, neighbour readings, mount reports,
+   ground truth); every agent gets its own sensors, and runs round 1 (Eq. 1-4) when they are in;
+2. each velocity share an agent puts out goes to the neighbours that listen to it (its ring
+   neighbours), which run round 2 (Eq. 5) and round 3 (Eq. 6-10) as their shares complete, exactly
+   as their nodes would; the shares are carried until no agent has anything left to say;
+3. the world flies the goals for one control period.
 
+The world is any :class:`~flycam_world.core.world.WorldModel` (``backend``: pybullet or kinematic).
 The batch runner (sweeps) and ``flycam-sim`` both call :func:`run_reference`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from flycam_agent.common.contract import STABILISED_MOUNTS
 from flycam_agent.common.geometry import FloatArray, quat_to_matrix
 from flycam_agent.common.scenario import Scenario, agent_config, message_loss
-from flycam_agent.core.agent import FlyingCamera
 from flycam_agent.core.detection import TargetDetection
+from flycam_agent.core.scheduler import AgentScheduler, Decided, ShareOut
 from flycam_tools.metrics import DetectionSeries, GroundTruthSeries
+from flycam_world.backends import make_world
 from flycam_world.core.config import world_config
 from flycam_world.core.silhouette import TargetSilhouette
-from flycam_world.pybullet.world import DroneGoal, GroundTruth, World
+from flycam_world.core.world import AgentObservation, DroneGoal, GroundTruth, WorldModel
 
 __all__ = ["RunArrays", "detection_of_projection", "run_reference"]
-
-# VelocityShare.PREDICTED / CONSENSUS (flycam_msgs), the kinds the fault injection draws for
-SHARE_PREDICTED = 0
-SHARE_CONSENSUS = 1
 
 
 def detection_of_projection(projection: TargetSilhouette, image_size: int) -> TargetDetection:
@@ -100,77 +101,86 @@ def _record_truth(truth: GroundTruth, out: dict[str, list[Any]]) -> None:
     out["camera_orientation"].append(truth.camera_orientations)
 
 
+def _feed(scheduler: AgentScheduler, seen: AgentObservation, image_size: int) -> None:
+    """Hand drone ``seen.agent_id``'s sensors of one step to its scheduler, as its node would."""
+    k = seen.step
+    if scheduler.stabilised or k == 0:
+        scheduler.on_mounting(k, seen.camera_mounting)  # a rigid mount's one report: at step 0
+    if seen.image is not None:
+        scheduler.on_image(k, seen.image)
+    else:
+        assert seen.projection is not None
+        scheduler.on_image(k, detection_of_projection(seen.projection, image_size))
+    odometry = seen.odometry
+    scheduler.on_odometry(k, odometry.position, odometry.orientation, odometry.linear_velocity)
+    scheduler.on_neighbours(k, {j: seen.neighbours[j] for j in scheduler.neighbour_ids if j in seen.neighbours})
+
+
 def run_reference(
-    scenario: Scenario, *, on_step: Callable[[int, int], None] | None = None
+    scenario: Scenario, *, backend: str = "pybullet", lag_time_constant: float = 0.0,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> RunArrays:
-    """Run one scenario to its end in a single process; ``on_step(k, total)`` after each step (progress)."""
+    """Run one scenario to its end in a single process; ``on_step(k, total)`` after each step (progress).
+
+    ``backend`` picks the world implementation (:mod:`flycam_world.backends`); ``lag_time_constant`` [s]
+    is the kinematic world's lag.
+    """
     config = agent_config(scenario)
     rows: dict[str, list[Any]] = {name: [] for name in (
         "steps", "time", "target_position", "target_velocity", "drone_position", "drone_velocity",
         "drone_orientation", "camera_orientation", "detection_status", "detection_uv", "predicted_velocity",
         "consensus_velocity", "goal_position", "goal_heading", "goal_branch")}
-    with World(world_config(scenario)) as world:
+    world: WorldModel = make_world(backend, world_config(scenario), lag_time_constant=lag_time_constant)
+    try:
         ids = world.agent_ids
-        neighbours = world.neighbour_map
-        agents = {
-            i: FlyingCamera(config, i, neighbours[i], world.camera_mountings[i], scenario.seed) for i in ids
+        listeners = {i: [j for j in ids if i in world.neighbour_map[j]] for i in ids}  # who subscribes to i
+        schedulers = {
+            i: AgentScheduler(config, i, world.neighbour_map[i], scenario.seed,
+                              stabilised=scenario.camera_mount in STABILISED_MOUNTS, lockstep=True,
+                              share_timeout=scenario.share_timeout, loss=message_loss(scenario, i))
+            for i in ids
         }
-        losses = {i: message_loss(scenario, i) for i in ids}
         total = world.total_steps
         while not world.done:
             k = world.step
             observation = world.sense()
             _record_truth(observation.ground_truth, rows)
-            predicted: dict[int, FloatArray] = {}
-            status, uv = [], []
+            decided: dict[int, Decided] = {}
+            shares: dict[tuple[int, int], FloatArray] = {}
+            pending: deque[int] = deque()
             for i in ids:
-                seen = observation.agents[i]
-                attitude = seen.odometry.orientation
-                mounting = seen.camera_mounting  # the camera mount's report of step k (R_c when rigid)
-                if losses[i].drops_image(k):
-                    result = agents[i].predict(k, attitude_xyzw=attitude, detection=TargetDetection.not_detected(),
-                                               camera_mounting=mounting)
-                elif seen.image is not None:
-                    result = agents[i].predict(k, attitude_xyzw=attitude, image=seen.image, camera_mounting=mounting)
-                else:
-                    assert seen.projection is not None
-                    detection = detection_of_projection(seen.projection, scenario.image_size)
-                    result = agents[i].predict(k, attitude_xyzw=attitude, detection=detection,
-                                               camera_mounting=mounting)
-                predicted[i] = result.predicted_velocity
-                status.append(int(result.status))
-                uv.append((result.u, result.v))
-            consensus = {
-                i: agents[i].consensus(k, {j: predicted[j] for j in neighbours[i]
-                                           if not losses[i].drops_share(k, j, SHARE_PREDICTED)})
-                for i in ids
-            }
-            goals: dict[int, DroneGoal] = {}
-            heading, position, branch = [], [], []
-            for i in ids:
-                seen = observation.agents[i]
-                goal = agents[i].decide(
-                    k, position_odom=seen.odometry.position,
-                    relative_positions={j: seen.neighbours[j] for j in neighbours[i] if j in seen.neighbours},
-                    consensus={j: consensus[j] for j in neighbours[i]
-                               if not losses[i].drops_share(k, j, SHARE_CONSENSUS)},
-                )
-                goals[i] = DroneGoal(position=goal.position, velocity=goal.feedforward_velocity, heading=goal.heading)
-                position.append(goal.position)
-                heading.append(goal.heading)
-                branch.append(int(goal.branch))
-            rows["detection_status"].append(status)
-            rows["detection_uv"].append(uv)
-            rows["predicted_velocity"].append([predicted[i] for i in ids])
-            rows["consensus_velocity"].append([consensus[i] for i in ids])
-            rows["goal_position"].append(position)
-            rows["goal_heading"].append(heading)
-            rows["goal_branch"].append(branch)
+                _feed(schedulers[i], observation.agents[i], scenario.image_size)
+                pending.append(i)
+            while pending:  # carry every share to the agents that listen, until nobody has anything to say
+                i = pending.popleft()
+                for output in schedulers[i].take_outputs():
+                    if isinstance(output, Decided):
+                        decided[i] = output
+                        continue
+                    assert isinstance(output, ShareOut)
+                    shares[(i, int(output.kind))] = output.velocity
+                    for j in listeners[i]:
+                        schedulers[j].on_share(output.kind, i, output.step, output.velocity)
+                        pending.append(j)
+            missing = [i for i in ids if i not in decided or decided[i].step != k]
+            if missing:
+                raise RuntimeError(f"reference loop: agents {missing} did not decide step {k}")
+            goals = {i: DroneGoal(position=d.goal.position, velocity=d.goal.feedforward_velocity,
+                                  heading=d.goal.heading) for i, d in decided.items()}
+            rows["detection_status"].append([int(decided[i].predicted.status) for i in ids])
+            rows["detection_uv"].append([(decided[i].predicted.u, decided[i].predicted.v) for i in ids])
+            rows["predicted_velocity"].append([shares[(i, 0)] for i in ids])
+            rows["consensus_velocity"].append([shares[(i, 1)] for i in ids])
+            rows["goal_position"].append([decided[i].goal.position for i in ids])
+            rows["goal_heading"].append([decided[i].goal.heading for i in ids])
+            rows["goal_branch"].append([int(decided[i].goal.branch) for i in ids])
             world.apply(goals)
             if on_step is not None:
                 on_step(k, total)
         origins = np.array([world.takeoff_points[i] for i in ids])
-        focal = world.camera.focal_px
+        focal = world.focal_px
+    finally:
+        world.close()
     arrays = {name: np.asarray(values) for name, values in rows.items()}
     return RunArrays(**arrays, odom_origin=origins, agent_ids=np.array(ids), focal_px=float(focal),
                      image_size=scenario.image_size)

@@ -30,6 +30,7 @@ from typing import Any
 
 import yaml
 
+from flycam_agent.common.contract import CAMERA_MODES, CAMERA_MOUNTS, HEADING_MODES, STABILISED_MOUNTS, TAKEOFF_YAWS
 from flycam_agent.core.agent import AgentConfig
 from flycam_agent.core.faults import MessageLoss
 
@@ -49,12 +50,6 @@ __all__ = [
     "scenario_to_yaml",
 ]
 
-CAMERA_MODES = ("rendered", "projection")
-CAMERA_MOUNTS = ("locked", "follow", "rigid")
-STABILISED_MOUNTS = ("locked", "follow")
-"""Mounts that move the camera relative to the body: their report (camera/mounting) comes every step."""
-TAKEOFF_YAWS = ("velocity", "target")
-HEADING_MODES = ("goal", "velocity", "hold")
 PRESETS = ("lt", "st", "t1", "t2")
 
 

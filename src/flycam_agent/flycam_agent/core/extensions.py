@@ -30,6 +30,7 @@ import math
 
 import numpy as np
 
+from flycam_agent.common.contract import GAIN_SCHEDULES, LOST_STRATEGIES
 from flycam_agent.common.geometry import FloatArray
 
 __all__ = [
@@ -44,12 +45,6 @@ __all__ = [
     "gated_push",
     "ungated_push",
 ]
-
-GAIN_SCHEDULES = ("off", "drift")
-"""Values of ``gain_schedule``: the paper's single mapping, or the drift-triggered multi-phase one."""
-
-LOST_STRATEGIES = ("off", "last_direction")
-"""Values of ``lost_strategy``: the paper's (keep v_i(k-1)), or keep pushing where the target was last seen."""
 
 DRIFT_GAIN_M = 0.5
 """Eq. 1 gain m at or above which the target counts as far from the centre (|x~| >= ~8.3 px at Sigma_m = 50)."""

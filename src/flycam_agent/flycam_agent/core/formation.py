@@ -19,10 +19,10 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 
+from flycam_agent.common.contract import HEADING_MODES, GoalBranch, ring_neighbours
 from flycam_agent.common.geometry import FloatArray
 from flycam_agent.core.checks import as_finite_float, as_vector3
 from flycam_agent.core.thrust import horizontal_unit
@@ -47,8 +47,6 @@ __all__ = [
     "velocity_heading",
 ]
 
-HEADING_MODES = ("goal", "velocity", "hold")
-"""SPEC 4 heading modes: Eq. 10 (towards the goal), along v_i(k), or the take-off heading."""
 GOAL_HEADING_MIN_DISTANCE = 1e-3
 """[m] A goal nearer than this (horizontally) keeps the previous heading (Eq. 10 undefined)."""
 VELOCITY_HEADING_MIN_SPEED = 1e-3
@@ -58,43 +56,7 @@ CIRCLE_COINCIDENT_DISTANCE = 1e-12
 CIRCLE_TANGENT_TOLERANCE = 1e-12
 """Relative tolerance on h^2 (squared half chord) of the intersection, in units of max(r1, r2, d)^2:
 |h^2| below it is a tangency (one point), so rounding near tangency neither loses nor doubles the point."""
-_MIN_RING_SIZE = 3
 _CIRCLE_NEIGHBOURS = 2
-
-
-class GoalBranch(IntEnum):
-    """Which rule of Eq. 8 gave the goal; values match the flycam_msgs/Goal constants."""
-
-    CANDIDATE = 0
-    """An error exceeded epsilon: the candidate x_cg,i is kept."""
-    CIRCLE = 1
-    """All errors <= epsilon: the circle intersection point p_c."""
-    NO_INTERSECTION = 2
-    """All errors <= epsilon but the circles do not meet: p_c = x_cg,i."""
-    NO_NEIGHBOURS = 3
-    """Fewer than two usable neighbours: the candidate x_cg,i is kept."""
-
-
-def ring_neighbours(n: int, agent_id: int, k: int = 2) -> tuple[int, ...]:
-    """The k nearest ring neighbours of ``agent_id`` among ids 1..n, nearest first.
-
-    Order: (i-1, i+1, i-2, i+2, ...) with wrap-around, e.g. n=6, id=1 -> (6, 2); n=8, id=1,
-    k=4 -> (8, 2, 7, 3). So the first two (used by the circle rule) are the two adjacent drones.
-
-    Raises:
-        ValueError: n < 3, agent_id outside 1..n, k odd, k < 2 or k >= n.
-    """
-    if isinstance(n, bool) or not isinstance(n, int) or n < _MIN_RING_SIZE:
-        raise ValueError(f"ring size n must be an integer >= 3, got {n!r}")
-    if isinstance(agent_id, bool) or not isinstance(agent_id, int) or not 1 <= agent_id <= n:
-        raise ValueError(f"agent_id must be an integer in 1..{n}, got {agent_id!r}")
-    if isinstance(k, bool) or not isinstance(k, int) or k < 2 or k % 2 != 0 or k >= n:
-        raise ValueError(f"neighbour count k must be even, >= 2 and < n = {n}, got {k!r}")
-    out: list[int] = []
-    for offset in range(1, k // 2 + 1):
-        out.append((agent_id - 1 - offset) % n + 1)
-        out.append((agent_id - 1 + offset) % n + 1)
-    return tuple(out)
 
 
 def consensus_velocity(

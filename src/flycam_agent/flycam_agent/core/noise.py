@@ -16,24 +16,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 
+from flycam_agent.common.contract import DetectionStatus
 from flycam_agent.core.detection import TargetDetection
 
 __all__ = ["DetectionNoise", "DetectionStatus", "NoisyDetection"]
-
-
-class DetectionStatus(IntEnum):
-    """Status of a detection after the noise model; values match flycam_msgs/Detection."""
-
-    DETECTED = 0
-    """Target found and kept; (u, v) valid."""
-    NOT_VISIBLE = 1
-    """No target pixels in the image."""
-    DROPPED = 2
-    """Target found but removed by the missed-detection model (p_m)."""
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -23,12 +22,43 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from flycam_agent.common.contract import (  # the names every node uses, from the contract
+    CAMERA_INFO,
+    CONSENSUS,
+    DETECTION,
+    GOAL,
+    GROUND_TRUTH_TOPIC,
+    IMAGE,
+    MOUNTING,
+    NEIGHBOURS,
+    NS_PER_S,
+    ODOM,
+    PREDICTED,
+    PROJECTION,
+    READY_TOPIC,
+    STEP_ACK_TOPIC,
+    agent_id_from_namespace,
+    drone_namespace,
+    drone_topic,
+    ns_of_step,
+    step_of_ns,
+)
 from flycam_agent.common.geometry import FloatArray
 from flycam_agent.common.scenario import Scenario, ScenarioError, from_mapping
 
 __all__ = [
+    "CAMERA_INFO",
+    "CONSENSUS",
+    "DETECTION",
+    "GOAL",
     "GROUND_TRUTH_TOPIC",
+    "IMAGE",
     "LATCHED_QOS",
+    "MOUNTING",
+    "NEIGHBOURS",
+    "ODOM",
+    "PREDICTED",
+    "PROJECTION",
     "READY_TOPIC",
     "RECORDER_QOS",
     "STEP_ACK_TOPIC",
@@ -49,22 +79,6 @@ __all__ = [
     "wall_timer",
 ]
 
-GROUND_TRUTH_TOPIC = "/flycam/ground_truth"
-STEP_ACK_TOPIC = "/flycam/step_ack"
-READY_TOPIC = "/flycam/ready"
-
-# Per-drone topic suffixes (docs/INTERFACES.md).
-IMAGE = "camera/image_raw"
-CAMERA_INFO = "camera/camera_info"
-PROJECTION = "camera/projection"
-MOUNTING = "camera/mounting"
-ODOM = "odom"
-NEIGHBOURS = "neighbours"
-PREDICTED = "velocity/predicted"
-CONSENSUS = "velocity/consensus"
-DETECTION = "detection"
-GOAL = "goal"
-
 STREAM_QOS = QoSProfile(
     depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
     history=HistoryPolicy.KEEP_LAST,
@@ -81,33 +95,11 @@ LATCHED_QOS = QoSProfile(
     depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
     history=HistoryPolicy.KEEP_LAST,
 )
-"""Once-only facts: the camera mounting, the ready handshake."""
-
-_NAMESPACE_RE = re.compile(r"^/fc([1-9][0-9]*)$")
+"""Facts a late joiner needs: the camera mounting (rigid: once; stabilised: per step), the ready handshake."""
 
 
 class InputError(ValueError):
     """A received message is unusable (NaN, wrong encoding, wrong sender or step); one line."""
-
-
-def drone_namespace(agent_id: int) -> str:
-    """``/fc<i>`` for drone ``agent_id``."""
-    return f"/fc{agent_id}"
-
-
-def drone_topic(agent_id: int, suffix: str) -> str:
-    """Absolute topic name of drone ``agent_id``, e.g. ``drone_topic(3, GOAL) == "/fc3/goal"``."""
-    return f"{drone_namespace(agent_id)}/{suffix}"
-
-
-def agent_id_from_namespace(namespace: str) -> int:
-    """The drone id of a node namespace ``/fc<i>`` (i >= 1); ValueError otherwise."""
-    match = _NAMESPACE_RE.match(namespace)
-    if match is None:
-        raise ValueError(
-            f"agent namespace {namespace!r} is not /fc<i> with i >= 1: start the agent with --ros-args -r __ns:=/fc3"
-        )
-    return int(match.group(1))
 
 
 def _ros_type(python_type: type) -> int:
@@ -144,14 +136,14 @@ def declare_scenario(node: Node) -> Scenario:
 
 
 def stamp_of_step(step: int, control_period: float) -> Time:
-    """Sim time of step k: exactly ``k * dk`` in integer nanoseconds."""
-    nanoseconds = step * round(control_period * 1e9)
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    """Sim time of step k: exactly ``k * dk`` in integer nanoseconds (:func:`contract.ns_of_step`)."""
+    nanoseconds = ns_of_step(step, control_period)
+    return Time(sec=nanoseconds // NS_PER_S, nanosec=nanoseconds % NS_PER_S)
 
 
 def step_of_stamp(stamp: Time, control_period: float) -> int:
     """Step index of a stamp made by :func:`stamp_of_step`."""
-    return round((stamp.sec * 1_000_000_000 + stamp.nanosec) / round(control_period * 1e9))
+    return step_of_ns(stamp.sec * NS_PER_S + stamp.nanosec, control_period)
 
 
 def vector3_msg(values: FloatArray | Sequence[float]) -> Vector3:

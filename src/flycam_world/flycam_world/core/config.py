@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from flycam_agent.common.scenario import Scenario
-from flycam_world.pybullet.world import WorldConfig
+from flycam_world.core.world import WorldConfig
 
 __all__ = ["world_config"]
 

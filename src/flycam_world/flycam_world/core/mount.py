@@ -28,14 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flycam_agent.common.contract import CAMERA_MOUNTS, STABILISED_MOUNTS
 from flycam_agent.common.geometry import FloatArray, look_at_optical, matrix_to_quat, quat_to_matrix, rot_z, yaw_of
 
 __all__ = ["CAMERA_MOUNTS", "STABILISED_MOUNTS", "CameraMount", "MountReading"]
-
-#: camera mount modes (scenario parameter ``camera_mount``); the first is the default
-CAMERA_MOUNTS = ("locked", "follow", "rigid")
-#: modes in which the gimbal moves the camera relative to the body, so the mount is reported every step
-STABILISED_MOUNTS = ("locked", "follow")
 
 
 @dataclass(frozen=True)

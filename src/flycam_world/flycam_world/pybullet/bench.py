@@ -13,8 +13,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from flycam_world.core.world import DroneGoal, WorldConfig
 from flycam_world.pybullet.cameras import CAMERA_MODES
-from flycam_world.pybullet.world import DroneGoal, World, WorldConfig
+from flycam_world.pybullet.world import World
 
 __all__ = ["benchmark", "main"]
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from flycam_agent.common.contract import CAMERA_MODES
 from flycam_agent.common.geometry import FloatArray, focal_length_px, in_image, look_at_optical, project_points
 from flycam_world.pybullet._pybullet import p
 
@@ -44,8 +45,6 @@ __all__ = [
     "view_matrix",
 ]
 
-#: camera modes of the world (SPEC 2 and the brief)
-CAMERA_MODES = ("rendered", "projection")
 
 DEFAULT_IMAGE_SIZE_PX = 100
 DEFAULT_ANGLE_OF_VIEW_RAD = math.pi / 5.0

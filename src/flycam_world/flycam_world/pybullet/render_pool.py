@@ -49,14 +49,16 @@ from numpy.typing import NDArray
 from flycam_agent.common.geometry import FloatArray
 from flycam_world.pybullet._pybullet import p
 from flycam_world.pybullet.cameras import CameraModel, render_rgb
-from flycam_world.pybullet.world import ScenePose, VisualScene, build_render_replica, place_bodies
+from flycam_world.pybullet.scene import ScenePose, VisualScene, build_render_replica, place_bodies
 
 __all__ = [
     "AUTO_RENDER_WORKERS",
+    "RENDER_WORKERS_ENV",
     "START_METHODS",
     "RenderPool",
     "RenderPoolError",
     "default_render_workers",
+    "render_workers_setting",
 ]
 
 #: multiprocessing start methods a pool may use (not "fork": the owner may run DDS threads)
@@ -77,6 +79,34 @@ _HEADER = struct.Struct("<cqi")  # kind, batch, camera index (READY: the worker'
 _READY = b"R"
 _IMAGE = b"I"
 _ERROR = b"E"
+
+
+#: environment variable read when the ``render_workers`` setting is AUTO_RENDER_WORKERS (-1)
+RENDER_WORKERS_ENV = "FLYCAM_RENDER_WORKERS"
+
+
+def render_workers_setting(parameter: int, n_cameras: int, environ: dict[str, str] | None = None) -> int:
+    """Number of render workers for the ``render_workers`` parameter value.
+
+    ``>= 0``: that many. ``-1`` (AUTO): ``$FLYCAM_RENDER_WORKERS`` if set (an integer >= 0; a way
+    for launch scripts and benchmarks to choose without a params-file entry), else
+    :func:`default_render_workers`. ValueError on anything else.
+    """
+    env = os.environ if environ is None else environ
+    if parameter == AUTO_RENDER_WORKERS:
+        text = env.get(RENDER_WORKERS_ENV, "").strip()
+        if not text:
+            return default_render_workers(n_cameras)
+        try:
+            value = int(text)
+        except ValueError as err:
+            raise ValueError(f"{RENDER_WORKERS_ENV}={text!r} is not an integer >= 0") from err
+        if value < 0:
+            raise ValueError(f"{RENDER_WORKERS_ENV}={text!r} is not an integer >= 0")
+        return value
+    if parameter < 0:
+        raise ValueError(f"render_workers={parameter} must be >= 0, or {AUTO_RENDER_WORKERS} for the default")
+    return parameter
 
 
 class RenderPoolError(RuntimeError):
