@@ -73,7 +73,7 @@ def time_world_steps(n: int, workers: int, steps: int) -> list[float]:
     velocity = np.array([config.start_speed, 0.0, 0.0])
     times = []
     with World(config, render_workers=workers) as world:
-        while not world.render_pool_ready():
+        while not world.render_ready():
             time.sleep(0.01)
         for _ in world.images_as_ready():
             pass

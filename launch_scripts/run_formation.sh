@@ -44,8 +44,7 @@ while [ $# -gt 0 ]; do
 done
 [ -n "$mode" ] && scenario_args+=(--set "lockstep=$mode")
 case "$world_impl" in
-  pybullet) world_module="flycam_world.ros.node" ;;
-  kinematic) world_module="flycam_world.ros.kinematic_node" ;;
+  pybullet|kinematic) ;;
   *) die "--world must be pybullet or kinematic, got $world_impl" ;;
 esac
 [ -n "$out" ] || out="$ROOT/runs/$(date +%Y%m%d-%H%M%S)"
@@ -96,7 +95,7 @@ start recorder python -m flycam_tools.recorder --out "$out/bag" "${ros[@]}"
 for i in $(seq 1 "$n"); do
   start "fc$i" python -m flycam_agent.ros.node "${ros[@]}" -r "__ns:=/fc$i"
 done
-start world python -m "$world_module" "${ros[@]}" -p "start_timeout:=$start_timeout"
+start world python -m flycam_world.ros.node "${ros[@]}" -p "backend:=$world_impl" -p "start_timeout:=$start_timeout"
 world_pid="${pids[-1]}"
 
 # The world exits by itself at the end of the trajectory (or on a failure).

@@ -152,7 +152,7 @@ def test_agents_subscribe_only_to_their_contract(tmp_path: pathlib.Path, ros_env
         for i in range(1, n + 1):
             processes.append(_start(f"fc{i}", [sys.executable, "-m", "flycam_agent.ros.node", *ros,
                                                "-r", f"__ns:={ros_io.drone_namespace(i)}"], logs, ros_env))
-        world = _start("world", [sys.executable, "-m", "flycam_world.ros.kinematic_node", *ros,
+        world = _start("world", [sys.executable, "-m", "flycam_world.ros.node", *ros, "-p", "backend:=kinematic",
                                  "-p", "wait_for_recorder:=false"], logs, ros_env)
         processes.append(world)
         _wait_for_start(world, logs / "world.log")

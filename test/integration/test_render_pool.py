@@ -145,7 +145,7 @@ def test_uneven_split_three_workers_four_cameras() -> None:
 def test_projection_mode_starts_no_workers() -> None:
     with World(WorldConfig(n_cameras=3, steps=2, camera_mode="projection"), render_workers=2) as world:
         assert world.render_workers == 0 and world.render_worker_pids == ()
-        assert world.render_pool_ready()
+        assert world.render_ready()
         assert list(world.images_as_ready()) == []
 
 
@@ -272,7 +272,7 @@ def test_world_node_stops_its_workers_on_signal(tmp_path: pathlib.Path, ros_env:
 
 @pytest.mark.ros
 def test_render_workers_setting() -> None:
-    from flycam_world.ros.node import RENDER_WORKERS_ENV, render_workers_setting
+    from flycam_world.pybullet.render_pool import RENDER_WORKERS_ENV, render_workers_setting
 
     assert render_workers_setting(3, 6, environ={}) == 3
     assert render_workers_setting(0, 6, environ={RENDER_WORKERS_ENV: "2"}) == 0  # an explicit value wins
@@ -286,7 +286,7 @@ def test_render_workers_setting() -> None:
 
 @pytest.mark.ros
 def test_step_profile_sums_phases() -> None:
-    from flycam_world.ros.node import StepProfile
+    from flycam_world.core.host import StepProfile
 
     profile = StepProfile()
     profile.add("fly", 0.004, 0.003)
