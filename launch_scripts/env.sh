@@ -1,6 +1,6 @@
 # flycam environment: source this (every launch script, test and CI does).
 #   source launch_scripts/env.sh
-# Puts the venv and the flycam_msgs build on the paths, keeps DDS on this machine
+# Puts the venv, the flycam-* commands and the flycam_msgs build on the paths, keeps DDS on this machine
 # (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and picks a ROS_DOMAIN_ID for this run.
 # ROS_DOMAIN_ID: kept when already set (so all processes of one run share it); otherwise
 # the first id in 0..101 not held by another run on this machine (flock on
@@ -10,6 +10,9 @@ _flycam_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export FLYCAM_ROOT="$_flycam_root"
 export VIRTUAL_ENV="$_flycam_root/.venv"
 case ":$PATH:" in *":$VIRTUAL_ENV/bin:"*) ;; *) export PATH="$VIRTUAL_ENV/bin:$PATH" ;; esac
+# The flycam-* commands: ament_python installs console scripts into lib/<package> (the layout
+# `ros2 run` and colcon expect), which is not a bin directory; put the tools' one on PATH.
+case ":$PATH:" in *":$VIRTUAL_ENV/lib/flycam_tools:"*) ;; *) export PATH="$VIRTUAL_ENV/lib/flycam_tools:$PATH" ;; esac
 _flycam_install="$_flycam_root/install"
 _flycam_site="$_flycam_install/lib/python3.11/site-packages"
 case ":${PYTHONPATH:-}:" in *":$_flycam_site:"*) ;; *) export PYTHONPATH="$_flycam_site${PYTHONPATH:+:$PYTHONPATH}" ;; esac

@@ -14,6 +14,8 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$ROOT/launch_scripts/env.sh"
 
 die() { echo "run_agent: error: $*" >&2; exit 2; }
+# the comment block at the top of this file, up to its first line of code
+usage() { awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "${BASH_SOURCE[0]}"; }
 id=""
 log=""
 scenario_args=()
@@ -22,7 +24,7 @@ while [ $# -gt 0 ]; do
     --id) [ $# -ge 2 ] || die "--id needs a value"; id="$2"; shift 2 ;;
     --scenario|--set) [ $# -ge 2 ] || die "$1 needs a value"; scenario_args+=("$1" "$2"); shift 2 ;;
     --log) [ $# -ge 2 ] || die "--log needs a value"; log="$2"; shift 2 ;;
-    -h|--help) sed -n '2,10p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) usage; exit 0 ;;
     *) die "unknown option $1 (see --help)" ;;
   esac
 done

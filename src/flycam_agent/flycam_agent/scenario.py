@@ -54,7 +54,15 @@ PRESETS = ("lt", "st", "t1", "t2")
 
 
 class ScenarioError(ValueError):
-    """A scenario file or value is invalid; the message is one line naming the problem."""
+    """A scenario file or value is invalid; the message is one line naming the problem.
+
+    ``key`` is the scenario key the problem is about, when there is one (so that a caller can
+    name where that value came from: the file, or an option typed on the command line).
+    """
+
+    def __init__(self, message: str, *, key: str | None = None) -> None:
+        super().__init__(message)
+        self.key = key
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,8 +189,11 @@ class Scenario:
         _require(bool(self.trajectory.strip()), "trajectory", self.trajectory, "must not be empty")
         try:
             agent_config(self)
-        except ValueError as err:
-            raise ScenarioError(str(err)) from err
+        except ValueError as err:  # AgentConfig's messages start with the field ("AgentConfig.alpha must be ...")
+            words = str(err).split()
+            first = words[0].removeprefix("AgentConfig.") if words else ""
+            key = first if first in _FIELD_TYPES else None
+            raise ScenarioError(str(err), key=key) from err
 
     def replace(self, **changes: Any) -> Scenario:
         """A copy with some values changed (validated like a file)."""
@@ -203,20 +214,20 @@ def _check_type(name: str, value: Any, expected: type) -> None:
     if expected is float:
         ok = isinstance(value, (int, float)) and not isinstance(value, bool)
         if ok and not math.isfinite(float(value)):
-            raise ScenarioError(f"scenario value {name}={value!r} must be a finite number")
+            raise ScenarioError(f"scenario value {name}={value!r} must be a finite number", key=name)
     elif expected is int:
         ok = isinstance(value, int) and not isinstance(value, bool)
     else:
         ok = isinstance(value, expected)
     if not ok:
         raise ScenarioError(
-            f"scenario value {name}={value!r} has type {type(value).__name__}, expected {expected.__name__}"
+            f"scenario value {name}={value!r} has type {type(value).__name__}, expected {expected.__name__}", key=name
         )
 
 
 def _require(condition: bool, name: str, value: Any, message: str) -> None:
     if not condition:
-        raise ScenarioError(f"scenario value {name}={value!r} {message}")
+        raise ScenarioError(f"scenario value {name}={value!r} {message}", key=name)
 
 
 def _coerce(name: str, value: Any) -> Any:
@@ -226,29 +237,35 @@ def _coerce(name: str, value: Any) -> Any:
     return value
 
 
-def from_mapping(values: Mapping[str, Any], *, source: str) -> Scenario:
-    """Build a validated :class:`Scenario` from a flat mapping; unknown keys are errors."""
+def from_mapping(values: Mapping[str, Any], *, source: str, origins: Mapping[str, str] | None = None) -> Scenario:
+    """Build a validated :class:`Scenario` from a flat mapping; unknown keys are errors.
+
+    Errors start with ``source`` (e.g. the file name), or, for a key listed in ``origins``, with
+    where that key's value came from (e.g. ``"--n 2"``, an option typed on the command line).
+    """
+    where = dict(origins or {})
     known = set(_FIELD_TYPES)
     for key in values:
         if key not in known:
             hint = difflib.get_close_matches(str(key), sorted(known), n=1)
             suggestion = f" (did you mean {hint[0]!r}?)" if hint else ""
-            raise ScenarioError(f"{source}: unknown scenario key {key!r}{suggestion}")
+            raise ScenarioError(f"{where.get(key, source)}: unknown scenario key {key!r}{suggestion}", key=key)
     try:
         return Scenario(**{key: _coerce(key, value) for key, value in values.items()})
     except ScenarioError as err:
-        raise ScenarioError(f"{source}: {err}") from err
+        origin = where.get(err.key, source) if err.key is not None else source
+        raise ScenarioError(f"{origin}: {err}", key=err.key) from err
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
     """Parse a ``--set name=value`` override; the value is read as YAML (``alpha=0.1``, ``lockstep=false``)."""
     name, sep, raw = text.partition("=")
     if not sep or not name.strip():
-        raise ScenarioError(f"--set {text!r}: expected name=value")
+        raise ScenarioError(f"--set {text}: expected name=value")
     try:
         value = yaml.safe_load(raw) if raw.strip() else raw
     except yaml.YAMLError as err:
-        raise ScenarioError(f"--set {text!r}: value is not valid YAML") from err
+        raise ScenarioError(f"--set {text}: value is not valid YAML") from err
     return name.strip(), value
 
 
@@ -289,10 +306,14 @@ def load_scenario(
     *,
     overrides: Mapping[str, Any] | None = None,
     assignments: Sequence[str] = (),
+    override_options: Mapping[str, str] | None = None,
 ) -> Scenario:
     """Read a scenario file (default: the shipped LT preset), then apply overrides and ``--set`` assignments.
 
-    ``path`` may also be a preset name (``lt``, ``st``, ``t1``, ``t2``).
+    ``path`` may also be a preset name (``lt``, ``st``, ``t1``, ``t2``). An error about a value of
+    ``assignments`` names that assignment (``--set alpah=0.1: unknown scenario key ...``); one about
+    an override names ``override_options[key]`` (the option typed, e.g. ``--n 2``) when given, else
+    ``key=value``; the other errors name the file.
     """
     if path is None:
         file = preset_path("lt")
@@ -301,11 +322,15 @@ def load_scenario(
     else:
         file = pathlib.Path(path)
     values = _read_file(file)
-    values.update(overrides or {})
+    origins: dict[str, str] = {}
+    for key, value in (overrides or {}).items():
+        values[key] = value
+        origins[key] = (override_options or {}).get(key, f"{key}={value}")
     for text in assignments:
         name, value = parse_assignment(text)
         values[name] = value
-    return from_mapping(values, source=str(file))
+        origins[name] = f"--set {text}"
+    return from_mapping(values, source=str(file), origins=origins)
 
 
 def scenario_to_yaml(scenario: Scenario) -> str:

@@ -5,7 +5,9 @@ per drone i the namespace ``/fc<i>`` (camera, odometry, neighbour readings, velo
 shares, detections, goals), and globally ``/clock``, ``/flycam/ground_truth`` (one
 flycam_msgs/WorldState per step, the judge's main input) and ``/flycam/step_ack``. The
 rosbag2 metadata ``custom_data`` holds ``flycam.scenario`` (the resolved scenario as YAML
-text) and ``flycam.version``.
+text), ``flycam.version`` and, written by the recorder when it closes the bag,
+``flycam.run_status``: ``complete``, or ``stopped at step k of K`` when the run ended early
+(Ctrl-C, a failed world): steps 0..k-1 of the K steps of the scenario were recorded.
 
 - :func:`flycam_typestore`: the ROS 2 Jazzy typestore plus every flycam_msgs ``.msg``.
 - :func:`read_run`: a bag -> :class:`RunRecord` (ground truth and detection series as
@@ -48,6 +50,8 @@ __all__ = [
     "GROUND_TRUTH_TOPIC",
     "OPTIONAL_AGENT_TOPICS",
     "OPTIONAL_GLOBAL_TOPICS",
+    "RUN_COMPLETE",
+    "RUN_STATUS_KEY",
     "SCENARIO_KEY",
     "STEP_ACK_TOPIC",
     "VERSION_KEY",
@@ -79,6 +83,8 @@ IMAGE_SUFFIX = "camera/image_raw"
 PROJECTION_SUFFIX = "camera/projection"
 SCENARIO_KEY = "flycam.scenario"
 VERSION_KEY = "flycam.version"
+RUN_STATUS_KEY = "flycam.run_status"
+RUN_COMPLETE = "complete"
 WORLD_FRAME = "world"
 ROSBAG2_VERSION: Literal[9] = 9
 NS_PER_S = 1_000_000_000
@@ -249,6 +255,11 @@ class RunRecord:
     def version(self) -> str | None:
         """The flycam version stored by the recorder, if any."""
         return self.custom_data.get(VERSION_KEY)
+
+    @property
+    def run_status(self) -> str | None:
+        """``"complete"``, ``"stopped at step k of K"``, or None for a bag that does not say."""
+        return self.custom_data.get(RUN_STATUS_KEY)
 
     @property
     def agent_ids(self) -> tuple[int, ...]:
@@ -552,6 +563,12 @@ class RunWriter:
             raise BagError(f"{self.path}: cannot add topic {topic}: {err}") from err
         self._connections[topic] = conn
         return conn
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Set one rosbag2 ``custom_data`` entry (written into metadata.yaml at :meth:`close`)."""
+        if not isinstance(value, str):
+            raise ValueError(f"custom data {key!r} must be a string, got {type(value).__name__}")
+        self._open_writer().set_custom_data(key, value)
 
     def add_topics(self, topics: Mapping[str, str]) -> None:
         """Register several topics (topic -> type) up front, e.g. ``expected_topics(agent_ids)``."""

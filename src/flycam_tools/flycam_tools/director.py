@@ -63,6 +63,7 @@ from rosbags.rosbag2 import Reader, ReaderError
 
 from flycam_agent.geometry import FloatArray
 from flycam_tools.bag import NS_PER_S, RunRecord, flycam_typestore, read_run
+from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import BagError, FlycamError
 from flycam_tools.frames import TileInfo, UInt8Image, compose_frame, frame_layout, synthetic_view
 from flycam_tools.metrics import DETECTED, DetectionSeries, GroundTruthSeries
@@ -484,7 +485,7 @@ def run(
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog=PROG,
         description="Best-view schedule (SPEC 8) of a recorded flycam run: schedule.csv and best_view.mp4.",
     )

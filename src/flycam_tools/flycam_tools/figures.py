@@ -16,7 +16,6 @@ time is printed at the end.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -32,6 +31,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from flycam_agent.scenario import Scenario
+from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
 from flycam_tools.sweep import DEFAULT_CACHE, Sweep, cache_key, load_sweep, run_sweep, sweep_file
 
@@ -549,7 +549,7 @@ def make_figures(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description="Draw the paper's experiment figures from the sweeps.")
+    parser = OneLineParser(prog=PROG, description="Draw the paper's experiment figures from the sweeps.")
     parser.add_argument("--cache", type=pathlib.Path, default=DEFAULT_CACHE, help=f"sweep cache ({DEFAULT_CACHE})")
     parser.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help=f"output directory ({DEFAULT_OUT})")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes for missing runs (default: all)")

@@ -1,21 +1,30 @@
 """flycam-judge: measure a recorded run (SPEC 7) from its bag.
 
-``flycam-judge BAG [--out DIR] [--no-figures]`` reads the bag with
+``flycam-judge BAG [--out DIR] [--overwrite] [--no-figures]`` reads the bag with
 :func:`flycam_tools.bag.read_run`, computes the measures of :mod:`flycam_tools.metrics`
 and writes into DIR:
 
-- ``report.json``: the :data:`~flycam_tools.metrics.SUMMARY_KEYS` scalars, ``missing_topics``,
-  ``message_counts``, ``bag``, ``version`` and ``scenario`` (parsed YAML) when the bag has them,
-  and ``figures``; the per-step series are in steps.csv (``series_file``);
-- ``steps.csv``: one row per step, columns :data:`~flycam_tools.metrics.SERIES_COLUMNS`;
-  an empty cell means "not measured" (e.g. no ground truth);
-- ``ratio.png``, and with ground truth ``speeds.png``, ``formation.png``, ``top_view.png``.
+- ``report.json``: the :data:`~flycam_tools.metrics.SUMMARY_KEYS` scalars, ``run_status``
+  (``"complete"``, ``"stopped at step k of K"``, or null for a bag that does not say),
+  ``missing_topics``, ``message_counts``, ``bag``, ``run`` (the run's name in the figure titles),
+  ``version`` and ``scenario`` (parsed YAML) when the bag has them, and ``figures``; the
+  per-step series are in steps.csv (``series_file``);
+- ``steps.csv``: one row per step, columns :data:`~flycam_tools.metrics.SERIES_COLUMNS`, then per
+  camera ``visible_fc<i>`` (1 when the target centre is in camera i's image, from the ground
+  truth) and ``detected_fc<i>`` (1 when camera i's detector reported the target); an empty cell
+  means "not measured" (no ground truth, no detection message);
+- ``ratio.png``, ``cameras.png`` (which camera had the target, step by step), and with ground
+  truth ``speeds.png``, ``formation.png``, ``top_view.png``. Titles name the run: its folder,
+  trajectory, N, heading and camera mode.
 
 The default DIR is ``<BAG>_judge`` beside the bag (``runs/lt6`` -> ``runs/lt6_judge``), so
-several bags in one folder do not overwrite each other's results. A bag without
-/flycam/ground_truth still gives the detection-based measures (the view-ratio keys are
-null) and lists the topic as missing. Errors print one line
-``flycam-judge: error: <message>`` on stderr and exit with code 2.
+several bags in one folder do not overwrite each other's results. A DIR that is not empty is
+refused unless ``--overwrite`` is given (which replaces the judge's own files in it). Results
+are written into a staging folder and moved into DIR at the end: an error or Ctrl-C leaves
+nothing half-written. A bag without /flycam/ground_truth still gives the detection-based
+measures (the view-ratio keys are null) and lists the topic as missing. Errors print one line
+``flycam-judge: error: <message>`` on stderr and exit with code 2; Ctrl-C prints one line and
+exits 130.
 """
 
 from __future__ import annotations
@@ -32,20 +41,45 @@ from typing import Any
 import numpy as np
 import yaml
 
-from flycam_tools.bag import GROUND_TRUTH_TOPIC, RunRecord, read_run
+from flycam_tools.bag import GROUND_TRUTH_TOPIC, RUN_COMPLETE, RunRecord, read_run
+from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import BagError, FlycamError
-from flycam_tools.metrics import SERIES_COLUMNS, SUMMARY_KEYS, formation_speed, summarise
-from flycam_tools.plots import plot_formation, plot_ratios, plot_speeds, plot_top_view
+from flycam_tools.metrics import (
+    DETECTED,
+    MISSING,
+    SERIES_COLUMNS,
+    SUMMARY_KEYS,
+    formation_speed,
+    summarise,
+    target_visible,
+)
+from flycam_tools.outputs import OVERWRITE_OPTION, check_output_dir, staged_output
+from flycam_tools.plots import plot_camera_timeline, plot_formation, plot_ratios, plot_speeds, plot_top_view
 
-__all__ = ["EXIT_ERROR", "default_output_dir", "main", "run", "text_summary"]
+__all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "MEASURE_EXPLANATIONS", "camera_columns", "default_output_dir", "main",
+           "run", "run_label", "text_summary"]
 
 PROG = "flycam-judge"
 EXIT_OK = 0
 EXIT_ERROR = 2
+EXIT_INTERRUPTED = 130
 OUTPUT_SUFFIX = "_judge"
 REPORT_FILE = "report.json"
 STEPS_FILE = "steps.csv"
 MISSING_TOPICS_SHOWN = 4
+OWNED_FILES = (REPORT_FILE, STEPS_FILE, "*.png")
+"""What the judge writes into DIR (replaced as a whole by ``--overwrite``)."""
+BAG_FOLDER = "bag"  # run_formation.sh puts the bag in <run>/bag: the run is named after <run>
+
+MEASURE_EXPLANATIONS: tuple[tuple[str, str], ...] = (
+    ("view ratio", "share of the N cameras whose image contains the target centre (ground truth projection)"),
+    ("detection ratio", "share of the N cameras whose own detector reported the target (their detection messages)"),
+    ("formation error", "mean over ring neighbours i, j of | |x_i - x_j| - the same distance at step 0 | [m]: "
+                        "how much the ring deformed"),
+    ("centre to target", "horizontal distance from the formation's centroid (mean drone position) to the target [m]"),
+    ("speed", "mean horizontal speed of the drones, and of the target [m/s]"),
+)
+"""One line per printed measure: what it is (each is computed per step k, then mean/min/max over the steps)."""
 
 
 def default_output_dir(bag: str | os.PathLike[str]) -> Path:
@@ -71,18 +105,76 @@ def _cell(value: float | int | None) -> str:
     return "" if value is None else repr(value)
 
 
-def _write_steps_csv(path: Path, series: dict[str, list[Any]]) -> None:
+def camera_columns(record: RunRecord) -> dict[str, list[int | None]]:
+    """Per-camera columns of steps.csv: ``visible_fc<i>`` then ``detected_fc<i>``, 1/0 per step, None if unknown.
+
+    ``visible``: the target centre is in the camera's image (ground truth, as the view ratio counts
+    it); ``detected``: the camera's detection message says DETECTED (None when it sent none).
+    """
+    gt, det = record.ground_truth, record.detections
+    ref = gt if gt is not None else det
+    if ref is None:
+        return {}
+    ids = [int(i) for i in ref.agent_ids]
+    k = int(ref.steps.size)
+    columns: dict[str, list[int | None]] = {}
+    visible = target_visible(gt) if gt is not None else None
+    for col, agent in enumerate(ids):
+        columns[f"visible_fc{agent}"] = [None] * k if visible is None else [int(v) for v in visible[:, col]]
+    for col, agent in enumerate(ids):
+        if det is None:
+            columns[f"detected_fc{agent}"] = [None] * k
+        else:
+            status = det.status[:, col]
+            columns[f"detected_fc{agent}"] = [None if s == MISSING else int(s == DETECTED) for s in status]
+    return columns
+
+
+def _write_steps_csv(path: Path, series: dict[str, list[Any]], cameras: dict[str, list[int | None]]) -> None:
+    columns = {**{c: series[c] for c in SERIES_COLUMNS}, **cameras}
     with path.open("w", newline="", encoding="utf-8") as stream:
         writer = csv.writer(stream)
-        writer.writerow(SERIES_COLUMNS)
-        for row in zip(*(series[c] for c in SERIES_COLUMNS), strict=True):
+        writer.writerow(list(columns))
+        for row in zip(*columns.values(), strict=True):
             writer.writerow([_cell(v) for v in row])
 
 
-def _figures(record: RunRecord, out: Path, series: dict[str, list[Any]]) -> list[str]:
+def _matrix(
+    cameras: dict[str, list[int | None]], prefix: str, ids: Sequence[int]
+) -> np.ndarray[Any, np.dtype[np.float64]]:
+    """(K, N) float array of the per-camera columns ``<prefix><id>``; None -> NaN."""
+    return np.array([[np.nan if v is None else float(v) for v in cameras[f"{prefix}{i}"]] for i in ids]).T
+
+
+def run_label(record: RunRecord) -> str:
+    """The run's name for titles: its folder, then trajectory, N, heading and camera mode from the scenario.
+
+    E.g. ``"st8: ST, N = 8, heading hold, rendered"``; a run stopped early says so at the end.
+    """
+    path = record.path
+    name = path.parent.name if path.name == BAG_FOLDER and path.parent.name else path.stem
+    scenario = _scenario(record)
+    values = scenario.get("/**", {}).get("ros__parameters", {}) if isinstance(scenario, dict) else {}
+    values = values if isinstance(values, dict) else {}
+    parts = []
+    if "trajectory" in values:
+        parts.append(str(values["trajectory"]))
+    if "n_cameras" in values:
+        parts.append(f"N = {values['n_cameras']}")
+    if "heading_mode" in values:
+        parts.append(f"heading {values['heading_mode']}")
+    if "camera_mode" in values:
+        parts.append(str(values["camera_mode"]))
+    label = f"{name}: {', '.join(parts)}" if parts else name
+    status = record.run_status
+    return label if status in (None, RUN_COMPLETE) else f"{label} (run {status})"
+
+
+def _figures(record: RunRecord, out: Path, series: dict[str, list[Any]], cameras: dict[str, list[int | None]],
+             name: str) -> list[str]:
     gt, det = record.ground_truth, record.detections
-    name = record.path.name
     steps = np.asarray(series["step"], dtype=np.int64)
+    ids = [int(i) for i in record.agent_ids]
 
     def as_array(key: str) -> np.ndarray[Any, np.dtype[np.float64]] | None:
         values = series[key]
@@ -97,7 +189,10 @@ def _figures(record: RunRecord, out: Path, series: dict[str, list[Any]]) -> list
             },
             out / "ratio.png",
             title=f"Target view ratio: {name}",
-        )
+        ),
+        plot_camera_timeline(steps, ids, _matrix(cameras, "visible_fc", ids) if gt is not None else None,
+                             _matrix(cameras, "detected_fc", ids) if det is not None else None,
+                             out / "cameras.png", title=f"Which camera had the target: {name}"),
     ]
     if gt is not None:
         drones, target = formation_speed(gt)
@@ -124,8 +219,11 @@ def run(bag_dir: str | os.PathLike[str], output_dir: str | os.PathLike[str], *, 
     except ValueError as err:
         raise BagError(f"{record.path}: cannot measure the run: {err}") from err
     series = summary.pop("series")
+    cameras = camera_columns(record)
     out = Path(output_dir)
     report: dict[str, Any] = {key: summary[key] for key in SUMMARY_KEYS}
+    report["run_status"] = record.run_status
+    report["run"] = run_label(record)
     report["missing_topics"] = list(record.missing_topics)
     report["message_counts"] = dict(sorted(record.message_counts.items()))
     report["bag"] = str(record.path)
@@ -135,13 +233,13 @@ def run(bag_dir: str | os.PathLike[str], output_dir: str | os.PathLike[str], *, 
     if scenario is not None:
         report["scenario"] = scenario
     report["series_file"] = STEPS_FILE
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        _write_steps_csv(out / STEPS_FILE, series)
-        report["figures"] = _figures(record, out, series) if figures else []
-        (out / REPORT_FILE).write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    except OSError as err:
-        raise FlycamError(f"{out}: cannot write the results: {err.strerror or err}") from err
+    with staged_output(out, owned=OWNED_FILES) as stage:
+        try:
+            _write_steps_csv(stage / STEPS_FILE, series, cameras)
+            report["figures"] = _figures(record, stage, series, cameras, report["run"]) if figures else []
+            (stage / REPORT_FILE).write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        except OSError as err:
+            raise FlycamError(f"{out}: cannot write the results: {err.strerror or err}") from err
     return report
 
 
@@ -166,23 +264,28 @@ def text_summary(report: dict[str, Any], output_dir: str | os.PathLike[str]) -> 
             + (f" (+{len(missing) - MISSING_TOPICS_SHOWN} more)" if len(missing) > MISSING_TOPICS_SHOWN else "")
         )
     )
-    lines = [
-        f"view ratio       mean {_fmt(report['view_ratio_mean'])}  min {_fmt(report['view_ratio_min'])}"
+    status = report.get("run_status")
+    lines = [] if status in (None, RUN_COMPLETE) else [f"run {status}: the measures cover the recorded steps only"]
+    lines += [
+        f"view ratio        mean {_fmt(report['view_ratio_mean'])}  min {_fmt(report['view_ratio_min'])}"
         + (f"  ({below})" if below else ""),
-        f"detection ratio  mean {_fmt(report['detection_ratio_mean'])}  min {_fmt(report['detection_ratio_min'])}",
-        f"formation error  mean {_fmt(report['formation_error_mean'], ' m')}  "
-        f"max {_fmt(report['formation_error_max'], ' m')};  centre to target mean "
-        f"{_fmt(report['centre_distance_mean'], ' m', 2)}  max {_fmt(report['centre_distance_max'], ' m', 2)}",
-        f"speed            formation {_fmt(report['formation_speed_mean'], ' m/s', 2)}  "
+        f"detection ratio   mean {_fmt(report['detection_ratio_mean'])}  min {_fmt(report['detection_ratio_min'])}",
+        f"formation error   mean {_fmt(report['formation_error_mean'], ' m')}  "
+        f"max {_fmt(report['formation_error_max'], ' m')}",
+        f"centre to target  mean {_fmt(report['centre_distance_mean'], ' m', 2)}  "
+        f"max {_fmt(report['centre_distance_max'], ' m', 2)}",
+        f"speed             formation {_fmt(report['formation_speed_mean'], ' m/s', 2)}  "
         f"target {_fmt(report['target_speed_mean'], ' m/s', 2)}",
         f"{report['steps']} steps, {report['n_cameras']} cameras; missing topics: {missing_text}",
+        "what these are (each per step k, then mean/min/max over the steps):",
+        *(f"  {name}: {text}" for name, text in MEASURE_EXPLANATIONS),
         f"results in {output_dir}",
     ]
     return "\n".join(lines)
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog=PROG,
         description="Measure a recorded flycam run (view ratio, detection ratio, formation error, "
         "centre distance, speeds) and write report.json, steps.csv and figures.",
@@ -195,6 +298,8 @@ def _parser() -> argparse.ArgumentParser:
         help=f"output directory (default: <BAG>{OUTPUT_SUFFIX} beside the bag, "
         f"e.g. runs/lt6 -> runs/lt6{OUTPUT_SUFFIX})",
     )
+    parser.add_argument(OVERWRITE_OPTION, action="store_true",
+                        help="write into a DIR that is not empty, replacing the judge's earlier results in it")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     parser.add_argument(
         "--summary", default=None, metavar="FILE",
@@ -207,21 +312,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the exit code (0, or 2 on any error)."""
     args = _parser().parse_args(argv)
     out = Path(args.out) if args.out is not None else default_output_dir(args.bag)
+    summary_path = Path(args.summary) if args.summary is not None else None
+    report: dict[str, Any] | None = None
     try:
+        check_output_dir(out, overwrite=args.overwrite)
+        if summary_path is not None and summary_path.exists() and not args.overwrite:
+            raise FlycamError(f"--summary {summary_path}: exists already; pass {OVERWRITE_OPTION} to replace it")
         report = run(args.bag, out, figures=not args.no_figures)
+        if summary_path is not None:
+            _write_summary(summary_path, report)
     except FlycamError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return EXIT_ERROR
-    if args.summary is not None:
-        summary = {key: report[key] for key in SUMMARY_KEYS}
-        summary["scenario"] = report.get("scenario")
-        try:
-            Path(args.summary).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-        except OSError as err:
-            print(f"{PROG}: error: cannot write {args.summary}: {err.strerror}", file=sys.stderr)
-            return EXIT_ERROR
+    except KeyboardInterrupt:
+        done = "" if report is None else f"; {out} is complete but {summary_path} was not written"
+        print(f"{PROG}: interrupted{done or f'; nothing written to {out}'}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(text_summary(report, out))
     return EXIT_OK
+
+
+def _write_summary(path: Path, report: dict[str, Any]) -> None:
+    """summary.json (the summary keys, run_status and scenario, as flycam-sim writes them), atomically."""
+    summary = {key: report[key] for key in SUMMARY_KEYS}
+    summary["run_status"] = report.get("run_status")
+    summary["scenario"] = report.get("scenario")
+    tmp = path.with_name(f".{path.name}.partial")
+    try:
+        tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise FlycamError(f"cannot write {path}: {err.strerror or err}") from err
 
 
 if __name__ == "__main__":

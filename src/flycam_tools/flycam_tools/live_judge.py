@@ -18,7 +18,6 @@ the same :mod:`flycam_tools.metrics` functions, on one step at a time.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 from collections.abc import Callable, Sequence
@@ -32,6 +31,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from flycam_agent import ros_io
 from flycam_msgs.msg import Detection, WorldState
+from flycam_tools.cli import OneLineParser
 from flycam_tools.live_metrics import DEFAULT_LAG_STEPS, LiveJudge, StepRatio, ground_truth_row
 
 __all__ = ["RATIO_FIELDS", "VIEW_RATIO_TOPIC", "LiveJudgeNode", "main", "ratio_message"]
@@ -107,7 +107,7 @@ class LiveJudgeNode(Node):
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point ``flycam-live-judge``: ``[--csv FILE]`` then ROS arguments."""
     all_args = list(sys.argv if argv is None else [PROG, *argv])
-    parser = argparse.ArgumentParser(prog=PROG, description="Per-step view ratio of a running flycam run.")
+    parser = OneLineParser(prog=PROG, description="Per-step view ratio of a running flycam run.")
     parser.add_argument("--csv", type=Path, default=None, metavar="FILE", help="also write every step to FILE")
     options = parser.parse_args(remove_ros_args(all_args)[1:])
     rclpy.init(args=all_args)

@@ -1,6 +1,10 @@
 """Figures of a flycam run (matplotlib, Agg canvas, no pyplot state).
 
-- :func:`plot_ratios`: view ratio and detection ratio over the steps (cf. paper Fig. 4).
+- :func:`plot_ratios`: view ratio and detection ratio over the steps (cf. paper Fig. 4); the
+  first series is a wide pale band under the others, so equal curves (a perfect run: both at 1)
+  stay visible.
+- :func:`plot_camera_timeline`: one row per camera, one colour per step: target in view and
+  detected, in view but missed, out of view, ... (which camera lost the target, and when).
 - :func:`plot_speeds`: mean formation speed and target speed over the steps (cf. Fig. 9).
 - :func:`plot_formation`: formation error and formation-centre to target distance.
 - :func:`plot_top_view`: target path, drone paths and the cameras' ground footprints at a
@@ -17,23 +21,29 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
+import matplotlib.colors
+import matplotlib.patches
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from numpy.typing import NDArray
 
 from flycam_agent.geometry import FloatArray
 from flycam_tools.metrics import GroundTruthSeries, IntArray
 
 __all__ = [
     "GROUND_Z_M",
+    "camera_states",
     "choose_view_rows",
     "footprint",
     "ground_hit",
+    "plot_camera_timeline",
     "plot_formation",
     "plot_ratios",
     "plot_speeds",
     "plot_top_view",
+    "ratio_figure",
 ]
 
 DPI = 120
@@ -60,6 +70,24 @@ SMOOTH_MIN_STEPS = 400
 SMOOTH_WINDOW_STEPS = 25  # 1 s at dk = 0.04 s
 RAW_ALPHA = 0.35
 MAX_LEGEND_DRONES = 12
+BAND_WIDTH_PT = 6.0
+"""Line width of the first ratio series: a pale band that later (narrower) series are drawn inside."""
+BAND_ALPHA = 0.45
+LINE_WIDTH_PT = 1.5
+TIMELINE_ROW_IN = 0.32
+TIMELINE_BASE_IN = 1.9
+
+CAMERA_STATES: tuple[tuple[str, str], ...] = (
+    ("target in view, detected", "#2ca02c"),
+    ("target in view, not detected", "#ff7f0e"),
+    ("target out of view", "#d62728"),
+    ("target out of view, yet detected", "#9467bd"),
+    ("no detection message", "#c7c7c7"),
+    ("detected", "#2ca02c"),
+    ("not detected", "#d62728"),
+    ("target in view", "#2ca02c"),
+)
+"""(label, colour) of each state code of :func:`camera_states`."""
 
 
 def _new_figure(size: tuple[float, float]) -> Figure:
@@ -98,6 +126,13 @@ def plot_ratios(
     title: str = "Target view ratio",
 ) -> Path:
     """Ratio series (each in [0, 1], one per name; None entries are skipped) over the step k."""
+    return _save(ratio_figure(steps, ratios, title=title), path)
+
+
+def ratio_figure(
+    steps: IntArray, ratios: Mapping[str, FloatArray | None], *, title: str = "Target view ratio"
+) -> Figure:
+    """The figure of :func:`plot_ratios`: the first series a wide pale band, the others narrower lines on top."""
     fig = _new_figure(WIDE_FIGSIZE_IN)
     ax = fig.add_subplot()
     styles = ("-", "--", ":", "-.")
@@ -108,15 +143,16 @@ def plot_ratios(
             continue
         values = np.asarray(series, dtype=float)
         colour = f"C{drawn}"
-        zorder = 3 + len(ratios) - drawn  # the first series on top
+        band = drawn == 0 and not long_run  # the first series as a band, the others inside it
+        zorder = 3 + drawn  # later series on top of the band
         ax.step(  # each value holds from its step to the next; the last one for one step
             np.append(steps, steps[-1] + 1),
             np.append(values, values[-1]),
             where="post",
             color=colour,
-            linestyle=styles[drawn % len(styles)],
-            linewidth=0.6 if long_run else 1.5,
-            alpha=RAW_ALPHA if long_run else 1.0,
+            linestyle="-" if band else styles[drawn % len(styles)],
+            linewidth=0.6 if long_run else (BAND_WIDTH_PT if band else LINE_WIDTH_PT),
+            alpha=RAW_ALPHA if long_run else (BAND_ALPHA if band else 1.0),
             zorder=zorder,
             label=_stats_label(name, values),
         )
@@ -139,6 +175,64 @@ def plot_ratios(
     ax.grid(True, alpha=0.3)
     if drawn:  # below the axes, so it never hides a dip of the curves
         fig.legend(loc="outside lower center", ncols=min(drawn, 2), fontsize=LEGEND_FONTSIZE)
+    return fig
+
+
+def camera_states(visible: FloatArray | None, detected: FloatArray | None) -> NDArray[np.int64]:
+    """State code (index into :data:`CAMERA_STATES`) of each camera at each step, shape (K, N).
+
+    ``visible`` (K, N): 1 target centre in the image (ground truth), 0 not, NaN unknown;
+    ``detected`` (K, N): 1 the camera reported it, 0 not, NaN no message. Either may be None
+    (not measured at all): the states then use the other one alone.
+    """
+    if visible is None and detected is None:
+        raise ValueError("camera_states needs visibility, detections or both")
+    ref = np.asarray(visible if visible is not None else detected, dtype=float)
+    vis = np.full(ref.shape, np.nan) if visible is None else np.asarray(visible, dtype=float)
+    det = np.full(ref.shape, np.nan) if detected is None else np.asarray(detected, dtype=float)
+    if vis.shape != det.shape:
+        raise ValueError(f"visible {vis.shape} and detected {det.shape} must have the same shape")
+    states = np.full(ref.shape, 4, dtype=np.int64)  # no detection message
+    if visible is None:
+        states[det == 1] = 5
+        states[det == 0] = 6
+        return states
+    if detected is None:
+        states[vis == 1] = 7
+        states[vis == 0] = 2
+        return states
+    states[(vis == 1) & (det == 1)] = 0
+    states[(vis == 1) & (det == 0)] = 1
+    states[(vis == 0) & (det == 0)] = 2
+    states[(vis == 0) & (det == 1)] = 3
+    return states
+
+
+def plot_camera_timeline(
+    steps: IntArray,
+    agent_ids: Sequence[int],
+    visible: FloatArray | None,
+    detected: FloatArray | None,
+    path: str | os.PathLike[str],
+    *,
+    title: str = "Which camera had the target",
+) -> Path:
+    """One row per camera over the step k, coloured by :func:`camera_states` (legend: the states that occur)."""
+    states = camera_states(visible, detected)  # (K, N)
+    n = states.shape[1]
+    fig = _new_figure((WIDE_FIGSIZE_IN[0], TIMELINE_BASE_IN + TIMELINE_ROW_IN * n))
+    ax = fig.add_subplot()
+    colours = matplotlib.colors.ListedColormap([colour for _, colour in CAMERA_STATES])
+    first, last = float(steps[0]), float(steps[-1] + 1)
+    ax.imshow(states.T, aspect="auto", interpolation="nearest", cmap=colours, vmin=-0.5,
+              vmax=len(CAMERA_STATES) - 0.5, extent=(first, last, n - 0.5, -0.5))
+    ax.set_yticks(range(n), [f"fc{int(a)}" for a in agent_ids])
+    ax.set_xlabel("step k (dk = 0.04 s)")
+    ax.set_ylabel("camera")
+    ax.set_title(title)
+    present = sorted({int(s) for s in np.unique(states)})
+    handles = [matplotlib.patches.Patch(color=CAMERA_STATES[s][1], label=CAMERA_STATES[s][0]) for s in present]
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 3), fontsize=LEGEND_FONTSIZE)
     return _save(fig, path)
 
 

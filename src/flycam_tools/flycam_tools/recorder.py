@@ -7,15 +7,25 @@ messages of step k are in, they are written in a fixed topic order with their si
 record time, and ``/flycam/step_ack`` tells the world it may go on. So the lockstep never
 outruns the recorder, and the same run gives the same bag, byte for byte.
 
-Bag metadata (rosbag2 ``custom_data``): ``flycam.scenario`` (resolved scenario YAML) and
-``flycam.version``.
+Bag metadata (rosbag2 ``custom_data``): ``flycam.scenario`` (resolved scenario YAML),
+``flycam.version`` and ``flycam.run_status``: ``complete`` when all K steps of the scenario were
+stored, else ``stopped at step k of K`` (steps 0..k-1 stored; a Ctrl-C, a world that failed).
 
-    python -m flycam_tools.recorder --out DIR/bag --ros-args --params-file scenario.yaml
+Progress: with ``--progress FILE`` the recorder keeps FILE up to date (steps stored, steps/s, the
+view ratio of the last step; :mod:`flycam_tools.progress`), and logs the same line at every tenth
+of the run. SIGINT and SIGTERM stop it cleanly: the bag is closed (pending steps written, status
+set) while ROS is still up, so its last log lines reach /rosout too.
+
+Counts in the closing log line: "received" are the messages of the run's topics that came in
+(what the world and the agents published); the bag holds those plus what the recorder writes
+itself: one /flycam/step_ack per complete step.
+
+    python -m flycam_tools.recorder --out DIR/bag [--progress FILE] --ros-args --params-file scenario.yaml
 """
 
 from __future__ import annotations
 
-import argparse
+import signal
 import struct
 import sys
 import time
@@ -29,7 +39,8 @@ from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
@@ -39,8 +50,13 @@ import flycam_tools
 from flycam_agent import ros_io
 from flycam_agent.scenario import Scenario, scenario_to_yaml
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare, WorldState
-from flycam_tools.bag import RunWriter
+from flycam_tools.bag import RUN_COMPLETE, RUN_STATUS_KEY, RunWriter
+from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
+from flycam_tools.live_metrics import ground_truth_row
+from flycam_tools.metrics import view_ratio
+from flycam_tools.progress import LOG_FRACTION, WRITE_PERIOD_S, Progress, write_progress
+from flycam_world.core.trajectories import load_trajectory
 
 __all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
 
@@ -94,9 +110,14 @@ def stamp_ns_of_cdr(data: bytes) -> int:
 class RecorderNode(Node):
     """Records a run; acknowledges each complete step on /flycam/step_ack."""
 
-    def __init__(self, output: str) -> None:
+    def __init__(self, output: str, *, progress_file: str | None = None) -> None:
         super().__init__("recorder")
         self.scenario = ros_io.declare_scenario(self)
+        self.total_steps = self.scenario.steps or load_trajectory(self.scenario.trajectory).steps
+        self.progress_file = progress_file
+        self.first_step_wall: float | None = None
+        self.progress_written_wall = -float("inf")
+        self.progress_logged_tenth = -1
         self.topics = run_topics(self.scenario)
         self.per_step = [t for t in self.topics if t.per_step]
         self.period_ns = round(self.scenario.control_period * 1e9)
@@ -114,6 +135,7 @@ class RecorderNode(Node):
         self.next_step = 0  # first step not yet written
         self.counts = {t.name: 0 for t in self.topics}
         self.acks_sent = 0
+        self.stop_requested = False
         self.subscriptions_made: list[Any] = []
         for topic in self.topics:
             qos = ros_io.LATCHED_QOS if not topic.per_step else ros_io.RECORDER_QOS
@@ -203,27 +225,83 @@ class RecorderNode(Node):
             self.writer.write_raw(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck), serialize_message(ack), timestamp_ns=stamp)
             self.acks_sent += 1
         self.next_step = step + 1
+        self._progress(bucket.get(ros_io.GROUND_TRUTH_TOPIC))
+
+    def _progress(self, ground_truth: bytes | None) -> None:
+        """Update the progress file (at most every WRITE_PERIOD_S, and at the last step) and the log."""
+        now = time.monotonic()
+        if self.first_step_wall is None:
+            self.first_step_wall = now
+        done = self.next_step
+        last = done >= self.total_steps
+        tenth = int(done / self.total_steps / LOG_FRACTION) if self.total_steps > 0 else 0
+        due_file = self.progress_file is not None and (last or now - self.progress_written_wall >= WRITE_PERIOD_S)
+        due_log = tenth > self.progress_logged_tenth
+        if not (due_file or due_log):
+            return
+        ratio: float | None = None
+        if ground_truth is not None:
+            try:
+                ratio = float(view_ratio(ground_truth_row(deserialize_message(ground_truth, WorldState)))[0])
+            except ValueError:
+                ratio = None
+        elapsed = now - self.first_step_wall
+        rate = (done - 1) / elapsed if elapsed > 0 and done > 1 else 0.0
+        progress = Progress(step=done, total=self.total_steps, steps_per_s=rate, view_ratio=ratio)
+        if due_file and self.progress_file is not None:
+            try:
+                write_progress(self.progress_file, progress)
+            except OSError as err:
+                self.get_logger().warning(f"cannot write the progress file {self.progress_file}: {err}")
+                self.progress_file = None
+            self.progress_written_wall = now
+        if due_log:
+            self.progress_logged_tenth = tenth
+            self.get_logger().info(progress.line())
+
+    def run_status(self) -> str:
+        """``complete`` when every step of the scenario is stored, else ``stopped at step k of K``."""
+        if self.next_step >= self.total_steps:
+            return RUN_COMPLETE
+        return f"stopped at step {self.next_step} of {self.total_steps}"
 
     def close(self) -> None:
-        """Write what is still pending (incomplete steps at a stop), then finish the bag."""
+        """Mark the run complete or stopped, write what is pending (incomplete steps at a stop), finish the bag."""
+        status = self.run_status()  # before the incomplete steps are written: they do not count
+        self.writer.set_custom_data(RUN_STATUS_KEY, status)
         for step in sorted(self.pending):
             self._write_step(step)
         self.writer.close()
-        total = sum(self.counts.values())
-        self.get_logger().info(f"bag closed: {total} messages, {self.acks_sent} complete steps")
+        received = sum(self.counts.values())
+        self.get_logger().info(
+            f"bag closed ({status}): {received} messages received from the run's topics, plus {self.acks_sent} "
+            f"step acks the recorder wrote itself = {self.writer.message_count} messages in the bag; "
+            f"{self.acks_sent} complete steps")
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point ``flycam-recorder``: ``--out BAG_DIR`` then ROS arguments."""
     args = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(prog="flycam-recorder", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="flycam-recorder", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, help="bag directory to create (must not exist)")
+    parser.add_argument("--progress", default=None, metavar="FILE", help="keep FILE up to date with the progress")
     options = parser.parse_args(remove_ros_args(args)[1:])
-    rclpy.init(args=args)
+    # Our own SIGINT/SIGTERM handling: stop spinning, close the bag, then shut ROS down (rclpy's
+    # handlers would shut the context down first, and the closing log lines could not reach /rosout).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: RecorderNode | None = None
+
+    def request_stop(_signum: int, _frame: Any) -> None:
+        if node is not None:
+            node.stop_requested = True
+        else:
+            raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, request_stop)
     try:
-        node = RecorderNode(options.out)
-        ros_io.spin(node)
+        node = RecorderNode(options.out, progress_file=options.progress)
+        ros_io.spin(node, until=lambda: node is not None and node.stop_requested)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (FlycamError, ValueError) as err:

@@ -70,6 +70,7 @@ from flycam_agent import ros_io
 # The bag module's path checks and its list of errors of broken bags, so that replay reports a
 # bad bag in the same words as the judge (flycam_tools.bag has no public reader of raw messages).
 from flycam_tools.bag import _READ_ERRORS, CLOCK_TOPIC, NS_PER_S, _resolve_bag
+from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import BagError, FlycamError
 
 __all__ = [
@@ -336,7 +337,7 @@ def play(node: Node, bag: str | Path, options: PlayOptions) -> PlayResult:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog=PROG,
         description="Play a flycam run bag back onto its topics, or re-run the agents open loop on its inputs "
         "and compare their outputs with the recorded ones.",

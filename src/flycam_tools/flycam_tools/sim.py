@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from flycam_agent.scenario import Scenario, ScenarioError, scenario_to_yaml
-from flycam_tools.cli import add_scenario_arguments, scenario_from_args
+from flycam_tools.cli import OneLineParser, add_scenario_arguments, scenario_from_args
 from flycam_tools.metrics import summarise
 from flycam_tools.reference import RunArrays, run_reference
 
@@ -89,7 +89,7 @@ def one_line(summary: dict[str, Any]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0].strip("` "))
+    parser = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0].replace("``", ""))
     add_scenario_arguments(parser)
     parser.add_argument("--out", required=True, type=pathlib.Path, help="output directory")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,

@@ -21,7 +21,6 @@ interrupted sweep resumes where it stopped and a finished one is not run again. 
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import hashlib
@@ -39,6 +38,7 @@ import yaml
 
 import flycam_tools
 from flycam_agent.scenario import Scenario, ScenarioError, from_mapping, load_scenario
+from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
 from flycam_tools.metrics import SUMMARY_KEYS, summarise
 from flycam_tools.reference import run_reference
@@ -164,7 +164,7 @@ def write_table(sweep: Sweep, results: Iterable[dict[str, Any]], out: pathlib.Pa
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description="Run a grid of flycam scenarios (reference loop).")
+    parser = OneLineParser(prog=PROG, description="Run a grid of flycam scenarios (reference loop).")
     parser.add_argument("sweep", help="sweep YAML file, or the name of a shipped sweep (flycam_tools/sweeps/)")
     parser.add_argument("--cache", type=pathlib.Path, default=DEFAULT_CACHE, help=f"result cache ({DEFAULT_CACHE})")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="table CSV (default: CACHE/../NAME.csv)")
