@@ -1,19 +1,23 @@
 #!/usr/bin/env bash
 # flycam formation run: the world, the recorder and N flying-camera processes, one log each.
 #
-# Usage: launch_scripts/run_formation.sh [options]
+# Usage: launch_scripts/run_formation.sh [options]      (--name value and --name=value both work)
 #   --scenario FILE|lt|st|t1|t2   scenario params YAML or preset (default lt)
 #   --trajectory LT|ST|T1|T2|FILE --n N --seed S --camera rendered|projection
 #   --heading goal|velocity|hold  --set name=value (repeatable)
 #   --lockstep | --free-running   world waits for every goal and the recorder (default) or runs at 25 Hz
 #   --world pybullet|kinematic    which world implementation (default pybullet)
-#   --out DIR                     output directory (default runs/<date-time>)
+#   --out DIR                     output directory (default runs/<date-time>, a new one per run)
+#   --overwrite                   reuse a DIR that is not empty, replacing the run in it
 #   --start-timeout SEC           give up if not all processes are matched by then (default 120)
 #
 # Writes DIR/scenario.yaml, DIR/bag/ (rosbag2 MCAP), DIR/logs/<process>.log, DIR/judge/ and
-# DIR/summary.json (the judge's report of the bag). Every child's PID is kept; all of them are
-# stopped on exit, also on Ctrl-C or SIGTERM. Exit status: 0 on a complete run, 2 on a bad
-# option or scenario, 1 when a process failed.
+# DIR/summary.json (the judge's report of the bag). The scenario is checked before anything is
+# written. While the run goes: step k/K, steps/s and the current view ratio (one line updated in
+# place on a terminal, a plain line per tenth of the run otherwise). Every child's PID is kept;
+# all of them are stopped on exit, also on Ctrl-C or SIGTERM; a bag cut short says so in its
+# metadata ("stopped at step k of K", reported by flycam-judge). Exit status: 0 on a complete
+# run, 2 on a bad option or scenario, 1 when a process failed, 130 when interrupted.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -26,15 +30,18 @@ die() { echo "run_formation: error: $*" >&2; exit 2; }
 
 scenario_args=()
 out=""
+overwrite=0
 mode=""
 world_impl="pybullet"
 start_timeout=120.0
 STOP_GRACE_S=15
 while [ $# -gt 0 ]; do
+  case "$1" in --*=*) set -- "${1%%=*}" "${1#*=}" "${@:2}" ;; esac  # --name=value -> --name value
   case "$1" in
     --scenario|--trajectory|--n|--seed|--camera|--heading|--set)
       [ $# -ge 2 ] || die "$1 needs a value"; scenario_args+=("$1" "$2"); shift 2 ;;
     --out) [ $# -ge 2 ] || die "--out needs a value"; out="$2"; shift 2 ;;
+    --overwrite) overwrite=1; shift ;;
     --lockstep) mode="true"; shift ;;
     --free-running) mode="false"; shift ;;
     --world) [ $# -ge 2 ] || die "--world needs a value"; world_impl="$2"; shift 2 ;;
@@ -49,25 +56,68 @@ case "$world_impl" in
   kinematic) world_module="flycam_world.kinematic_node" ;;
   *) die "--world must be pybullet or kinematic, got $world_impl" ;;
 esac
-[ -n "$out" ] || out="$ROOT/runs/$(date +%Y%m%d-%H%M%S)"
-[ -e "$out/bag" ] && die "$out/bag exists already: choose another --out"
+
+# Validate and resolve the scenario once, before anything is written; every process reads the same file.
+params_tmp="$(mktemp -t flycam-scenario-XXXXXX.yaml)"
+if ! python -m flycam_tools.cli --prog run_formation "${scenario_args[@]}" --out "$params_tmp"; then
+  rm -f "$params_tmp"
+  exit 2
+fi
+
+# The output directory: a new one, an empty one, or (--overwrite) one whose earlier run is replaced.
+RUN_OUTPUTS=(scenario.yaml bag logs judge summary.json)
+if [ -n "$out" ]; then
+  if [ -e "$out" ] && [ ! -d "$out" ]; then rm -f "$params_tmp"; die "--out $out exists and is not a directory"; fi
+  if [ -d "$out" ] && [ -n "$(ls -A "$out")" ]; then
+    if [ "$overwrite" -ne 1 ]; then
+      rm -f "$params_tmp"
+      die "--out $out is not empty: choose another --out, or pass --overwrite to replace the run in it"
+    fi
+    for name in "${RUN_OUTPUTS[@]}"; do rm -rf "${out:?}/$name"; done
+  fi
+  mkdir -p "$out" || { rm -f "$params_tmp"; die "cannot create --out $out"; }
+else
+  # runs/<date-time>, or runs/<date-time>-2, -3, ... when another run took that second: mkdir claims it
+  mkdir -p "$ROOT/runs"
+  base="$ROOT/runs/$(date +%Y%m%d-%H%M%S)"
+  out="$base"
+  suffix=1
+  until mkdir "$out" 2>/dev/null; do
+    if [ ! -e "$out" ] || [ "$suffix" -ge 1000 ]; then rm -f "$params_tmp"; die "cannot create $out"; fi
+    suffix=$((suffix + 1))
+    out="$base-$suffix"
+  done
+fi
 mkdir -p "$out/logs"
 out="$(cd "$out" && pwd)"
 params="$out/scenario.yaml"
-
-# Validate and resolve the scenario once; every process reads the same file.
-if ! python -m flycam_tools.cli "${scenario_args[@]}" --out "$params" 2>"$out/logs/scenario.log"; then
-  cat "$out/logs/scenario.log" >&2
-  exit 2
-fi
+mv "$params_tmp" "$params"
 n="$(python -m flycam_tools.cli --scenario "$params" --get n_cameras)"
 ros=(--ros-args --params-file "$params" -p use_sim_time:=true)
+progress_file="$out/logs/progress.json"
 
 pids=()
 names=()
+progress_pid=""
+stage="run"
+stop_progress() {  # end the progress line before anything else is printed
+  if [ -n "$progress_pid" ]; then
+    kill -TERM "$progress_pid" 2>/dev/null || true
+    wait "$progress_pid" 2>/dev/null || true
+    progress_pid=""
+  fi
+}
+on_signal() {
+  if [ "$stage" = "judge" ]; then exit 130; fi  # the judge says it was interrupted, in one line
+  stop_progress
+  echo "run_formation: interrupted, stopping ${#pids[@]} processes" >&2
+  exit 130
+}
 cleanup() {
   local status=$?
   trap - EXIT INT TERM
+  rm -f "${params_tmp:-}"
+  stop_progress
   for idx in "${!pids[@]}"; do
     kill -TERM "${pids[$idx]}" 2>/dev/null || true
   done
@@ -80,10 +130,14 @@ cleanup() {
     fi
     wait "${pids[$idx]}" 2>/dev/null || true
   done
+  if [ "$stage" = "run" ] && [ "$status" -ne 0 ] && [ -f "$out/bag/metadata.yaml" ]; then
+    run_status="$(sed -n 's/^ *flycam\.run_status: *//p' "$out/bag/metadata.yaml" | head -n 1)"
+    [ -n "$run_status" ] && echo "run_formation: the bag $out/bag is marked '$run_status' (flycam-judge reports it)" >&2
+  fi
   exit "$status"
 }
 trap cleanup EXIT
-trap 'echo "run_formation: interrupted, stopping ${#pids[@]} processes" >&2; exit 130' INT TERM
+trap on_signal INT TERM
 
 start() {  # start NAME CMD...: one process, its own log, PID kept
   local name="$1"; shift
@@ -93,17 +147,21 @@ start() {  # start NAME CMD...: one process, its own log, PID kept
 }
 
 echo "run_formation: N=$n, domain $ROS_DOMAIN_ID, output $out"
-start recorder python -m flycam_tools.recorder --out "$out/bag" "${ros[@]}"
+start recorder python -m flycam_tools.recorder --out "$out/bag" --progress "$progress_file" "${ros[@]}"
 for i in $(seq 1 "$n"); do
   start "fc$i" python -m flycam_agent.node "${ros[@]}" -r "__ns:=/fc$i"
 done
 start world python -m "$world_module" "${ros[@]}" -p "start_timeout:=$start_timeout"
 world_pid="${pids[-1]}"
+python -m flycam_tools.progress --file "$progress_file" --pid "$world_pid" &
+progress_pid=$!
 
 # The world exits by itself at the end of the trajectory (or on a failure).
 set +e
 wait "$world_pid"
 world_status=$?
+wait "$progress_pid" 2>/dev/null
+progress_pid=""
 set -e
 if [ "$world_status" -ne 0 ]; then
   echo "run_formation: the world exited with status $world_status; see $out/logs/world.log" >&2
@@ -142,7 +200,9 @@ pids=()
 names=()
 [ "$failed" -eq 0 ] || exit 1
 
-python -m flycam_tools.judge "$out/bag" --out "$out/judge" --summary "$out/summary.json" | tee "$out/logs/judge.log"
+stage="judge"
+python -m flycam_tools.entry judge "$out/bag" --out "$out/judge" --summary "$out/summary.json" | tee "$out/logs/judge.log"
+stage="done"
 echo "run_formation: bag $out/bag"
 echo "run_formation: logs $out/logs"
 echo "run_formation: summary $out/summary.json"

@@ -21,12 +21,12 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "flycam-sim = flycam_tools.sim:main",
+            "flycam-sim = flycam_tools.entry:sim",
             "flycam-scenario = flycam_tools.cli:main",
             "flycam-recorder = flycam_tools.recorder:main",
-            "flycam-judge = flycam_tools.judge:main",
+            "flycam-judge = flycam_tools.entry:judge",
             "flycam-replay = flycam_tools.replay:main",
-            "flycam-director = flycam_tools.director:main",
+            "flycam-director = flycam_tools.entry:director",
             "flycam-live-judge = flycam_tools.live_judge:main",
             "flycam-sweep = flycam_tools.sweep:main",
             "flycam-figures = flycam_tools.figures:main",

@@ -315,7 +315,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary_path = Path(args.summary) if args.summary is not None else None
     report: dict[str, Any] | None = None
     try:
-        check_output_dir(out, overwrite=args.overwrite)
+        check_output_dir(out, overwrite=args.overwrite, typed=args.out is not None)
         if summary_path is not None and summary_path.exists() and not args.overwrite:
             raise FlycamError(f"--summary {summary_path}: exists already; pass {OVERWRITE_OPTION} to replace it")
         report = run(args.bag, out, figures=not args.no_figures)

@@ -31,14 +31,19 @@ OVERWRITE_OPTION = "--overwrite"
 STAGING_PREFIX = ".partial-"
 
 
-def check_output_dir(path: str | os.PathLike[str], *, overwrite: bool, option: str = "--out") -> None:
-    """Raise FlycamError when ``path`` is a file, or a non-empty directory and ``overwrite`` is false."""
+def check_output_dir(path: str | os.PathLike[str], *, overwrite: bool, typed: bool = True) -> None:
+    """Raise FlycamError when ``path`` is a file, or a non-empty directory and ``overwrite`` is false.
+
+    ``typed``: the user gave ``path`` with ``--out`` (the message names the option), else it is the
+    tool's default output directory.
+    """
     out = Path(path)
+    where = f"--out {out}" if typed else f"{out} (the default output directory)"
     if out.exists() and not out.is_dir():
-        raise FlycamError(f"{option} {out}: exists and is not a directory")
+        raise FlycamError(f"{where}: exists and is not a directory")
     if out.is_dir() and not overwrite and any(out.iterdir()):
         raise FlycamError(
-            f"{option} {out}: directory is not empty; choose another {option}, "
+            f"{where}: directory is not empty; choose another --out DIR, "
             f"or pass {OVERWRITE_OPTION} to replace the results in it"
         )
 

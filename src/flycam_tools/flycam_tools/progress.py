@@ -55,7 +55,9 @@ class Progress:
     def line(self) -> str:
         """``step 57/200 (28%)  23.4 steps/s  view ratio 1.00  ~6 s left``."""
         percent = 100.0 * self.step / self.total if self.total > 0 else 0.0
-        parts = [f"step {self.step}/{self.total} ({percent:.0f}%)", f"{self.steps_per_s:.1f} steps/s"]
+        parts = [f"step {self.step}/{self.total} ({percent:.0f}%)"]
+        if self.steps_per_s > 0:  # known from the second stored step on
+            parts.append(f"{self.steps_per_s:.1f} steps/s")
         parts.append("view ratio n/a" if self.view_ratio is None else f"view ratio {self.view_ratio:.2f}")
         if self.steps_per_s > 0 and self.step < self.total:
             parts.append(f"~{math.ceil((self.total - self.step) / self.steps_per_s)} s left")
