@@ -58,24 +58,25 @@ case "$world_impl" in
 esac
 
 # Validate and resolve the scenario once, before anything is written; every process reads the same file.
-params_tmp="$(mktemp -t flycam-scenario-XXXXXX.yaml)"
+params_tmp_dir="$(mktemp -d -t flycam-scenario-XXXXXX)"
+params_tmp="$params_tmp_dir/scenario.yaml"
 if ! python -m flycam_tools.cli --prog run_formation "${scenario_args[@]}" --out "$params_tmp"; then
-  rm -f "$params_tmp"
+  rm -rf "$params_tmp_dir"
   exit 2
 fi
 
 # The output directory: a new one, an empty one, or (--overwrite) one whose earlier run is replaced.
 RUN_OUTPUTS=(scenario.yaml bag logs judge summary.json)
 if [ -n "$out" ]; then
-  if [ -e "$out" ] && [ ! -d "$out" ]; then rm -f "$params_tmp"; die "--out $out exists and is not a directory"; fi
+  if [ -e "$out" ] && [ ! -d "$out" ]; then rm -rf "$params_tmp_dir"; die "--out $out exists and is not a directory"; fi
   if [ -d "$out" ] && [ -n "$(ls -A "$out")" ]; then
     if [ "$overwrite" -ne 1 ]; then
-      rm -f "$params_tmp"
+      rm -rf "$params_tmp_dir"
       die "--out $out is not empty: choose another --out, or pass --overwrite to replace the run in it"
     fi
     for name in "${RUN_OUTPUTS[@]}"; do rm -rf "${out:?}/$name"; done
   fi
-  mkdir -p "$out" || { rm -f "$params_tmp"; die "cannot create --out $out"; }
+  mkdir -p "$out" || { rm -rf "$params_tmp_dir"; die "cannot create --out $out"; }
 else
   # runs/<date-time>, or runs/<date-time>-2, -3, ... when another run took that second: mkdir claims it
   mkdir -p "$ROOT/runs"
@@ -83,7 +84,7 @@ else
   out="$base"
   suffix=1
   until mkdir "$out" 2>/dev/null; do
-    if [ ! -e "$out" ] || [ "$suffix" -ge 1000 ]; then rm -f "$params_tmp"; die "cannot create $out"; fi
+    if [ ! -e "$out" ] || [ "$suffix" -ge 1000 ]; then rm -rf "$params_tmp_dir"; die "cannot create $out"; fi
     suffix=$((suffix + 1))
     out="$base-$suffix"
   done
@@ -92,6 +93,7 @@ mkdir -p "$out/logs"
 out="$(cd "$out" && pwd)"
 params="$out/scenario.yaml"
 mv "$params_tmp" "$params"
+rmdir "$params_tmp_dir"
 n="$(python -m flycam_tools.cli --scenario "$params" --get n_cameras)"
 ros=(--ros-args --params-file "$params" -p use_sim_time:=true)
 progress_file="$out/logs/progress.json"
@@ -116,7 +118,7 @@ on_signal() {
 cleanup() {
   local status=$?
   trap - EXIT INT TERM
-  rm -f "${params_tmp:-}"
+  [ -n "${params_tmp_dir:-}" ] && rm -rf "$params_tmp_dir"
   stop_progress
   for idx in "${!pids[@]}"; do
     kill -TERM "${pids[$idx]}" 2>/dev/null || true

@@ -1,15 +1,18 @@
 """flycam-director: the best-view schedule of a run (SPEC 8) and its video.
 
-``flycam-director BAG [--out DIR] [--tau-min 50] [--tau-max 150] [--seed 0] [--max-angle 135]
-[--video/--no-video] [--png STEP ...]`` reads the bag's ground truth and detections, picks which
-camera to show at every step with :func:`best_view_schedule` and writes into DIR (default
-``<BAG>_director`` beside the bag):
+``flycam-director BAG [--out DIR] [--overwrite] [--tau-min 50] [--tau-max 150] [--seed 0]
+[--max-angle 135] [--video/--no-video] [--png STEP ...]`` reads the bag's ground truth and
+detections, picks which camera to show at every step with :func:`best_view_schedule` and writes
+into DIR (default ``<BAG>_director`` beside the bag; a DIR that is not empty is refused unless
+``--overwrite``; everything is written into a staging folder first, so an error or Ctrl-C leaves
+DIR as it was):
 
 - ``schedule.csv``: one row per shot, columns ``start_step, end_step, agent_id, relaxed``
   (both steps inclusive; ``relaxed`` is :data:`RELAX_NONE` or the rule level that had to be
   dropped, see below);
 - ``best_view.mp4`` (unless ``--no-video``): one frame per step at 25 fps (one step is 0.04 s,
-  so the video runs in real time), MPEG-4 ('mp4v'). Each frame shows the chosen camera's image
+  so the video runs in real time), H.264 in MP4, yuv420p, index first (plays in browsers and on
+  GitHub; :mod:`flycam_tools.video`). Each frame shows the chosen camera's image
   enlarged 4 times (nearest neighbour) with the detected target marked by a cross, a strip of
   every camera below, and the caption ``step k  camera i``. Bags recorded in projection mode have
   no images; their frames show a synthetic view rendered from the ground truth
@@ -41,7 +44,7 @@ and the shot records the level reached (its ``relaxed`` field):
 - ``"detection"``: no camera detects the target at k: the camera just shown is kept (at the
   very first step: the first camera).
 
-Pure Python + numpy + OpenCV (+ rosbags to read the bag): no rclpy.
+Pure Python + numpy + OpenCV + PyAV (+ rosbags to read the bag): no rclpy.
 """
 
 from __future__ import annotations
@@ -67,6 +70,8 @@ from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import BagError, FlycamError
 from flycam_tools.frames import TileInfo, UInt8Image, compose_frame, frame_layout, synthetic_view
 from flycam_tools.metrics import DETECTED, DetectionSeries, GroundTruthSeries
+from flycam_tools.outputs import OVERWRITE_OPTION, check_output_dir, staged_output
+from flycam_tools.video import H264Writer
 
 __all__ = [
     "CSV_COLUMNS",
@@ -91,13 +96,13 @@ __all__ = [
 PROG = "flycam-director"
 EXIT_OK = 0
 EXIT_ERROR = 2
+EXIT_INTERRUPTED = 130
 OUTPUT_SUFFIX = "_director"
 SCHEDULE_FILE = "schedule.csv"
 VIDEO_FILE = "best_view.mp4"
 PNG_PATTERN = "frame_{step}.png"
 VIDEO_FPS = 25.0
 """Frames per second of the video: one frame per control step of dk = 0.04 s, so it plays in real time."""
-VIDEO_FOURCC = "mp4v"
 DEFAULT_TAU_MIN = 50
 DEFAULT_TAU_MAX = 150
 DEFAULT_MAX_ANGLE_DEG = 135.0
@@ -108,6 +113,8 @@ IMAGE_SUFFIX = "/camera/image_raw"
 FRAME_LAG_STEPS = 2
 """An image row is complete once an image this many steps later has been read (bags are in time order)."""
 DEFAULT_TARGET_SIZE_M = 1.0
+OWNED_FILES = (SCHEDULE_FILE, VIDEO_FILE, "frame_*.png")
+"""What the director writes into DIR (replaced by ``--overwrite``)."""
 
 RELAX_NONE = "none"
 RELAX_ANGLE = "angle"
@@ -437,26 +444,35 @@ def run(
     if unknown:
         raise ValueError(f"--png steps {unknown} are not steps of the run ({gt.steps[0]}..{gt.steps[-1]})")
     out = Path(output_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        schedule_path = write_schedule_csv(out / SCHEDULE_FILE, shots)
-    except OSError as err:
-        raise FlycamError(f"{out}: cannot write the schedule: {err.strerror or err}") from err
-    if not video and not png_steps:
-        return DirectorResult(shots, schedule_path, None, (), 0, 0)
+    with staged_output(out, owned=OWNED_FILES) as stage:
+        try:
+            write_schedule_csv(stage / SCHEDULE_FILE, shots)
+        except OSError as err:
+            raise FlycamError(f"{out}: cannot write the schedule: {err.strerror or err}") from err
+        if not video and not png_steps:
+            return DirectorResult(shots, out / SCHEDULE_FILE, None, (), 0, 0)
+        frames, synthetic_count, pngs = _write_frames(record, gt, det, shots, stage, video=video, png_steps=png_steps)
+    return DirectorResult(shots, out / SCHEDULE_FILE, out / VIDEO_FILE if video else None,
+                          tuple(out / p.name for p in pngs), frames, synthetic_count)
+
+
+def _write_frames(
+    record: RunRecord,
+    gt: GroundTruthSeries,
+    det: DetectionSeries,
+    shots: Sequence[Shot],
+    out: Path,
+    *,
+    video: bool,
+    png_steps: Sequence[int],
+) -> tuple[int, int, list[Path]]:
+    """Write best_view.mp4 (if ``video``) and the PNG frames into ``out``: (frames, synthetic frames, PNGs)."""
 
     shot_index = shot_of_rows(shots, gt.steps)
     col_of = {int(a): c for c, a in enumerate(gt.agent_ids)}
     layout = frame_layout(gt.n_agents, gt.width, gt.height)
     target_size = _target_size(record)
-    video_path = out / VIDEO_FILE if video else None
-    writer: cv2.VideoWriter | None = None
-    if video_path is not None:
-        writer = cv2.VideoWriter(
-            str(video_path), cv2.VideoWriter.fourcc(*VIDEO_FOURCC), VIDEO_FPS, (layout.width, layout.height)
-        )
-        if not writer.isOpened():
-            raise FlycamError(f"{video_path}: OpenCV cannot open an '{VIDEO_FOURCC}' video writer")
+    writer = H264Writer(out / VIDEO_FILE, layout.width, layout.height, VIDEO_FPS) if video else None
     wanted_png = {int(s) for s in png_steps}
     png_paths: list[Path] = []
     frames = synthetic_count = 0
@@ -480,8 +496,8 @@ def run(
                 png_paths.append(png)
     finally:
         if writer is not None:
-            writer.release()
-    return DirectorResult(shots, schedule_path, video_path, tuple(png_paths), frames, synthetic_count)
+            writer.close()
+    return frames, synthetic_count, png_paths
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -492,6 +508,8 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("bag", metavar="BAG", help="run bag: a rosbag2 directory (or a bare .mcap file)")
     parser.add_argument("--out", metavar="DIR", default=None,
                         help=f"output directory (default: <BAG>{OUTPUT_SUFFIX} beside the bag)")
+    parser.add_argument(OVERWRITE_OPTION, action="store_true",
+                        help="write into a DIR that is not empty, replacing the director's earlier results in it")
     parser.add_argument("--tau-min", type=int, default=DEFAULT_TAU_MIN, help="shortest shot [steps] (default 50)")
     parser.add_argument("--tau-max", type=int, default=DEFAULT_TAU_MAX, help="longest shot [steps] (default 150)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the shot lengths (default 0)")
@@ -509,6 +527,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     out = Path(args.out) if args.out is not None else default_output_dir(args.bag)
     try:
+        check_output_dir(out, overwrite=args.overwrite, typed=args.out is not None)
         result = run(
             args.bag, out, tau_min=args.tau_min, tau_max=args.tau_max, seed=args.seed,
             max_angle_deg=args.max_angle_deg, video=args.video, png_steps=args.png,
@@ -516,10 +535,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FlycamError, ValueError) as err:
         print(f"{PROG}: error: {FlycamError(str(err))}", file=sys.stderr)
         return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; nothing written to {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     relaxed = sum(1 for s in result.shots if s.is_relaxed)
     print(f"{len(result.shots)} shots, {relaxed} with a relaxed rule; schedule {result.schedule_path}")
     if result.video_path is not None:
-        print(f"video {result.video_path}: {result.n_frames} frames at {VIDEO_FPS:g} fps"
+        print(f"video {result.video_path}: {result.n_frames} frames at {VIDEO_FPS:g} fps, H.264"
               + (f" ({result.synthetic_frames} synthetic)" if result.synthetic_frames else ""))
     for png in result.png_paths:
         print(f"frame {png}")

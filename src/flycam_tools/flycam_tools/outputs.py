@@ -86,6 +86,9 @@ def staged_output(path: str | os.PathLike[str], *, owned: Iterable[str] = ()) ->
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{out.name}{STAGING_PREFIX}", dir=out.parent))
+        umask = os.umask(0)
+        os.umask(umask)
+        staging.chmod(0o777 & ~umask)  # mkdtemp makes it 0700; the results get the usual permissions
     except OSError as err:
         raise FlycamError(f"{out}: cannot write the results: {err.strerror or err}") from err
     try:

@@ -2,14 +2,14 @@
 
     flycam-sim [--scenario FILE|lt|st|t1|t2] [--trajectory LT|ST|T1|T2|FILE] [--n N] [--seed S]
                [--camera rendered|projection] [--heading goal|velocity|hold] [--set name=value ...]
-               --out DIR
+               --out DIR [--overwrite]
 
 Writes ``DIR/run.npz`` (per-step ground truth, detections and agent outputs, see
 :class:`~flycam_tools.reference.RunArrays`), ``DIR/scenario.yaml`` (the resolved scenario) and
 ``DIR/summary.json`` (the judge's measures: ``view_ratio_mean``, ``view_ratio_min``, ``steps``,
 ``n_cameras``, ..., and ``scenario``, the full resolved parameters), then prints one line.
-Files are written to temporary names and renamed, so an interrupted run leaves no output that
-looks complete.
+A DIR that is not empty is refused unless ``--overwrite`` is given. Files are written into a
+staging folder and moved into DIR at the end, so an interrupted run leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -26,12 +26,15 @@ import numpy as np
 
 from flycam_agent.scenario import Scenario, ScenarioError, scenario_to_yaml
 from flycam_tools.cli import OneLineParser, add_scenario_arguments, scenario_from_args
+from flycam_tools.errors import FlycamError
 from flycam_tools.metrics import summarise
+from flycam_tools.outputs import OVERWRITE_OPTION, check_output_dir, staged_output
 from flycam_tools.reference import RunArrays, run_reference
 
 __all__ = ["main", "run", "summary_of"]
 
 PROG = "flycam-sim"
+OWNED_FILES = ("scenario.yaml", "run.npz", "summary.json")
 
 
 def summary_of(arrays: RunArrays, scenario: Scenario) -> dict[str, Any]:
@@ -42,16 +45,9 @@ def summary_of(arrays: RunArrays, scenario: Scenario) -> dict[str, Any]:
     return summary
 
 
-def _write_atomic(path: pathlib.Path, write: Any) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def run(scenario: Scenario, output_dir: str | os.PathLike[str], *, progress: bool = False) -> dict[str, Any]:
     """Run ``scenario``, write the outputs into ``output_dir``, return the summary."""
     out = pathlib.Path(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     bar: Any = None
     if progress:
         from tqdm import tqdm
@@ -69,15 +65,14 @@ def run(scenario: Scenario, output_dir: str | os.PathLike[str], *, progress: boo
         if bar is not None:
             bar.close()
     summary = summary_of(arrays, scenario)
-    _write_atomic(out / "scenario.yaml", lambda p: p.write_text(scenario_to_yaml(scenario), encoding="utf-8"))
-
-    def save_npz(path: pathlib.Path) -> None:
-        with path.open("wb") as handle:
-            np.savez_compressed(handle, **arrays.as_npz_dict())
-
-    _write_atomic(out / "run.npz", save_npz)
-    _write_atomic(out / "summary.json",
-                  lambda p: p.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8"))
+    with staged_output(out, owned=OWNED_FILES) as stage:
+        try:
+            (stage / "scenario.yaml").write_text(scenario_to_yaml(scenario), encoding="utf-8")
+            with (stage / "run.npz").open("wb") as handle:
+                np.savez_compressed(handle, **arrays.as_npz_dict())
+            (stage / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        except OSError as err:
+            raise FlycamError(f"{out}: cannot write the results: {err.strerror or err}") from err
     return summary
 
 
@@ -91,15 +86,18 @@ def one_line(summary: dict[str, Any]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = OneLineParser(prog=PROG, description=__doc__.split("\n\n")[0].replace("``", ""))
     add_scenario_arguments(parser)
-    parser.add_argument("--out", required=True, type=pathlib.Path, help="output directory")
+    parser.add_argument("--out", required=True, type=pathlib.Path, help="output directory (new or empty)")
+    parser.add_argument(OVERWRITE_OPTION, action="store_true",
+                        help="write into a DIR that is not empty, replacing the results of an earlier run in it")
     parser.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                         help="progress bar on stderr (default: when stderr is a terminal)")
     args = parser.parse_args(argv)
     try:
+        check_output_dir(args.out, overwrite=args.overwrite)
         scenario = scenario_from_args(args)
         progress = sys.stderr.isatty() if args.progress is None else args.progress
         summary = run(scenario, args.out, progress=progress)
-    except (ScenarioError, ValueError) as err:
+    except (ScenarioError, FlycamError, ValueError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
