@@ -2,6 +2,7 @@
 # flycam: start ONE flying camera, as a drone's on-board computer would.
 #
 # Usage: launch_scripts/run_agent.sh --id I [--scenario FILE|lt|st|t1|t2] [--set name=value ...] [--log FILE]
+#        (--name value and --name=value both work)
 #
 # The agent takes its identity from the namespace /fc<I>, reads the scenario params file, and talks
 # to whatever honours the topic contract (docs/INTERFACES.md): the simulated world or a real-drone
@@ -20,6 +21,7 @@ id=""
 log=""
 scenario_args=()
 while [ $# -gt 0 ]; do
+  case "$1" in --*=*) set -- "${1%%=*}" "${1#*=}" "${@:2}" ;; esac  # --name=value -> --name value
   case "$1" in
     --id) [ $# -ge 2 ] || die "--id needs a value"; id="$2"; shift 2 ;;
     --scenario|--set) [ $# -ge 2 ] || die "$1 needs a value"; scenario_args+=("$1" "$2"); shift 2 ;;
@@ -43,7 +45,7 @@ cleanup() {
 trap cleanup EXIT
 trap 'exit 130' INT TERM
 
-python -m flycam_tools.cli "${scenario_args[@]}" --out "$params" || exit 2
+python -m flycam_tools.cli --prog run_agent "${scenario_args[@]}" --out "$params" || exit 2
 echo "run_agent: fc$id on ROS_DOMAIN_ID=$ROS_DOMAIN_ID" >&2
 if [ -n "$log" ]; then
   python -m flycam_agent.node --ros-args --params-file "$params" -p use_sim_time:=true -r "__ns:=/fc$id" >"$log" 2>&1 &

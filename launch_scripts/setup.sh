@@ -2,7 +2,8 @@
 # flycam one-step setup: venv at .venv with the pinned wheels (requirements.lock),
 # the CMake path fix, the build of flycam_msgs into install/, the three Python packages.
 # Idempotent; each part is skipped when its stamp matches its inputs (second run < 10 s).
-# Usage: launch_scripts/setup.sh            (quiet; one line per action, one line on error)
+# Usage: launch_scripts/setup.sh            (one line per action, updated in place on a terminal
+#                                            while it runs; one line on error)
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -12,6 +13,8 @@ BUILD="$ROOT/build"
 LOG_DIR="$ROOT/build/setup-logs"
 PY="${FLYCAM_PYTHON:-python3}"
 
+# shellcheck source=stage.sh
+source "$(dirname "${BASH_SOURCE[0]}")/stage.sh"
 die() { echo "flycam setup: $*" >&2; exit 1; }
 say() { echo "flycam setup: $*"; }
 hash_of() { cat "$@" | sha256sum | cut -c1-16; }
@@ -26,13 +29,13 @@ mkdir -p "$LOG_DIR"
 
 # 1. venv and pinned wheels
 if [ ! -x "$VENV/bin/python" ]; then
-  say "creating $VENV"
-  "$PY" -m venv "$VENV" >"$LOG_DIR/venv.log" 2>&1 || die "python3 -m venv failed (see $LOG_DIR/venv.log; apt-get install python3-venv?)"
+  run_stage "creating $VENV" "$LOG_DIR/venv.log" "$PY" -m venv "$VENV" \
+    || die "python3 -m venv failed (see $LOG_DIR/venv.log; apt-get install python3-venv?)"
 fi
 lock_hash="$(hash_of "$ROOT/requirements.lock")"
 if [ "$(cat "$VENV/.flycam-lock" 2>/dev/null)" != "$lock_hash" ]; then
-  say "installing pinned wheels (requirements.lock), log in $LOG_DIR/pip.log"
-  if ! "$VENV/bin/python" -m pip install --disable-pip-version-check -q -r "$ROOT/requirements.lock" >"$LOG_DIR/pip.log" 2>&1; then
+  if ! run_stage "installing pinned wheels (requirements.lock, ~40 s; log in $LOG_DIR/pip.log)" "$LOG_DIR/pip.log" \
+      "$VENV/bin/python" -m pip install --disable-pip-version-check --progress-bar off -r "$ROOT/requirements.lock"; then
     if grep -qiE "Could not find a version|connection|resolve|Network is unreachable|Max retries" "$LOG_DIR/pip.log"; then
       die "cannot download the pinned wheels: package registry unreachable or version missing (see $LOG_DIR/pip.log)"
     fi
@@ -52,25 +55,26 @@ fi
 # 3. flycam_msgs (ament_cmake + rosidl) into install/
 msgs_hash="$(hash_of "$ROOT"/src/flycam_msgs/CMakeLists.txt "$ROOT"/src/flycam_msgs/package.xml "$ROOT"/src/flycam_msgs/msg/*.msg)"
 if [ "$(cat "$INSTALL/.flycam-msgs" 2>/dev/null)" != "$msgs_hash" ]; then
-  say "building flycam_msgs, log in $LOG_DIR/msgs.log"
   rm -rf "$BUILD/flycam_msgs" "$INSTALL"
   mkdir -p "$BUILD/flycam_msgs"
-  (
+  build_msgs() (
     export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV" PATH="$VENV/bin:$PATH" VIRTUAL_ENV="$VENV"
     cd "$BUILD/flycam_msgs"
     cmake "$ROOT/src/flycam_msgs" -DCMAKE_INSTALL_PREFIX="$INSTALL" -DCMAKE_BUILD_TYPE=Release \
       -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF
     make -j"$(nproc)" install
-  ) >"$LOG_DIR/msgs.log" 2>&1 || die "building flycam_msgs failed (see $LOG_DIR/msgs.log)"
+  )
+  run_stage "building flycam_msgs (~40 s; log in $LOG_DIR/msgs.log)" "$LOG_DIR/msgs.log" build_msgs \
+    || die "building flycam_msgs failed (see $LOG_DIR/msgs.log)"
   echo "$msgs_hash" >"$INSTALL/.flycam-msgs"
 fi
 
 # 4. the Python packages, editable
 py_hash="$(hash_of "$ROOT"/src/flycam_*/setup.py "$ROOT"/src/flycam_*/package.xml)"
 if [ "$(cat "$VENV/.flycam-pkgs" 2>/dev/null)" != "$py_hash" ]; then
-  say "installing flycam_agent, flycam_world, flycam_tools (editable)"
-  "$VENV/bin/python" -m pip install --disable-pip-version-check -q --no-deps --no-build-isolation \
+  run_stage "installing flycam_agent, flycam_world, flycam_tools (editable)" "$LOG_DIR/pkgs.log" \
+    "$VENV/bin/python" -m pip install --disable-pip-version-check --no-deps --no-build-isolation \
     -e "$ROOT/src/flycam_agent" -e "$ROOT/src/flycam_world" -e "$ROOT/src/flycam_tools" \
-    >"$LOG_DIR/pkgs.log" 2>&1 || die "installing the flycam Python packages failed (see $LOG_DIR/pkgs.log)"
+    || die "installing the flycam Python packages failed (see $LOG_DIR/pkgs.log)"
   echo "$py_hash" >"$VENV/.flycam-pkgs"
 fi

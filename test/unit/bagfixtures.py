@@ -139,9 +139,10 @@ def write_run(
     *,
     scenario_yaml: str = SCENARIO_YAML,
     version: str = VERSION,
+    custom_data: dict[str, str] | None = None,
 ) -> Path:
-    """Write a bag at ``path`` with the given ground truth and detections."""
-    with open_run_writer(path, scenario_yaml=scenario_yaml, version=version) as writer:
+    """Write a bag at ``path`` with the given ground truth and detections (and extra rosbag2 custom data)."""
+    with open_run_writer(path, scenario_yaml=scenario_yaml, version=version, custom_data=custom_data) as writer:
         if gt is not None:
             write_ground_truth(writer, gt)
         if det is not None:

@@ -55,14 +55,16 @@ def test_report_json(judged: tuple[Path, dict[str, object]]) -> None:
     assert on_disk["version"] == VERSION
     assert "/clock" in on_disk["missing_topics"] and GROUND_TRUTH_TOPIC not in on_disk["missing_topics"]
     assert on_disk["message_counts"][GROUND_TRUTH_TOPIC] == 4
-    assert on_disk["figures"] == ["ratio.png", "speeds.png", "formation.png", "top_view.png"]
+    assert on_disk["figures"] == ["ratio.png", "cameras.png", "speeds.png", "formation.png", "top_view.png"]
+    assert on_disk["run_status"] is None  # the fixture bag does not say (bags before the recorder wrote it)
 
 
 def test_steps_csv(judged: tuple[Path, dict[str, object]]) -> None:
     out, _ = judged
     with (out / "steps.csv").open() as stream:
         rows = list(csv.DictReader(stream))
-    assert list(rows[0]) == list(SERIES_COLUMNS)
+    cameras = [f"{kind}_fc{i}" for kind in ("visible", "detected") for i in (1, 2, 3, 4)]
+    assert list(rows[0]) == [*SERIES_COLUMNS, *cameras]
     assert [int(r["step"]) for r in rows] == [0, 1, 2, 3]
     assert [float(r["view_ratio"]) for r in rows] == list(BORDER_CASE_RATIOS)
     assert [float(r["detection_ratio"]) for r in rows] == list(BORDER_CASE_DETECTION_RATIOS)
@@ -88,7 +90,7 @@ def test_main_prints_summary_ratio_first(tmp_path: Path, capsys: pytest.CaptureF
     assert lines[0].startswith("view ratio")
     assert "mean 0.625" in lines[0] and "min 0.250" in lines[0] and "first below 1 at step 1" in lines[0]
     assert "detection ratio" in lines[1] and "mean 0.438" in lines[1]
-    assert len(lines) <= 8
+    assert len(lines) <= 16
     assert captured.err == ""
     assert not list((tmp_path / "o").glob("*.png"))
 
@@ -108,7 +110,7 @@ def test_no_ground_truth_gives_detection_measures(tmp_path: Path) -> None:
     assert report["first_step_below_one"] is None
     assert report["detection_ratio_mean"] == 0.4375
     assert GROUND_TRUTH_TOPIC in report["missing_topics"]
-    assert report["figures"] == ["ratio.png"]
+    assert report["figures"] == ["ratio.png", "cameras.png"]
     with (tmp_path / "out" / "steps.csv").open() as stream:
         rows = list(csv.DictReader(stream))
     assert [r["view_ratio"] for r in rows] == ["", "", "", ""]
@@ -209,3 +211,119 @@ def test_help_documents_the_default_output_dir(capsys: pytest.CaptureFixture[str
     assert exc.value.code == 0
     out = " ".join(capsys.readouterr().out.split())
     assert "<BAG>_judge beside the bag" in out
+
+
+# --------------------------------------------------------------------------- first contact (issue 13)
+
+
+def test_steps_csv_has_each_cameras_visibility_and_detection(judged: tuple[Path, dict[str, object]]) -> None:
+    """Which camera lost the target: the border case's table, camera by camera (bagfixtures docstring)."""
+    out, _ = judged
+    with (out / "steps.csv").open() as stream:
+        rows = list(csv.DictReader(stream))
+    visible = [[r[f"visible_fc{i}"] for i in (1, 2, 3, 4)] for r in rows]
+    assert visible == [["1", "1", "1", "1"], ["1", "1", "0", "0"], ["1", "1", "1", "0"], ["1", "0", "0", "0"]]
+    detected = [[r[f"detected_fc{i}"] for i in (1, 2, 3, 4)] for r in rows]
+    # step 1: camera 2 NOT_VISIBLE, 3 DROPPED, 4 sent no message (an empty cell, not a 0)
+    assert detected[0] == ["1", "1", "1", "1"]
+    assert detected[1] == ["1", "0", "0", ""]
+    for row in rows:  # the ratios are the means of the columns (all four cameras have a message at steps 0, 2, 3)
+        vis = [int(row[f"visible_fc{i}"]) for i in (1, 2, 3, 4)]
+        assert float(row["view_ratio"]) == sum(vis) / 4
+
+
+def test_stopped_run_is_reported_in_output_and_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_run(tmp_path / "run", border_case_ground_truth(), border_case_detections(),
+                    custom_data={"flycam.run_status": "stopped at step 4 of 200"})
+    assert main([str(bag), "--out", str(tmp_path / "o"), "--no-figures"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("run stopped at step 4 of 200")
+    report = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert report["run_status"] == "stopped at step 4 of 200"
+    assert report["run"].endswith("(run stopped at step 4 of 200)")
+
+
+def test_complete_run_says_nothing_about_stopping(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_run(tmp_path / "run", border_case_ground_truth(), border_case_detections(),
+                    custom_data={"flycam.run_status": "complete"})
+    assert main([str(bag), "--out", str(tmp_path / "o"), "--no-figures"]) == 0
+    assert "stopped" not in capsys.readouterr().out
+    assert json.loads((tmp_path / "o" / "report.json").read_text())["run_status"] == "complete"
+
+
+def test_titles_name_the_run(tmp_path: Path) -> None:
+    scenario = "/**:\n  ros__parameters:\n    n_cameras: 4\n    trajectory: ST\n    heading_mode: hold\n" \
+               "    camera_mode: projection\n"
+    bag = write_run(tmp_path / "st4" / "bag", border_case_ground_truth(), None, scenario_yaml=scenario)
+    report = run(bag, tmp_path / "o", figures=False)
+    assert report["run"] == "st4: ST, N = 4, heading hold, projection"
+    bare = write_run(tmp_path / "lt6", border_case_ground_truth(), None)  # a bag not named "bag": its own name
+    assert run(bare, tmp_path / "o2", figures=False)["run"].startswith("lt6")
+
+
+def test_every_printed_measure_is_explained(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_run(tmp_path / "run", border_case_ground_truth(), border_case_detections())
+    assert main([str(bag), "--out", str(tmp_path / "o"), "--no-figures"]) == 0
+    out = capsys.readouterr().out
+    for measure in ("view ratio", "detection ratio", "formation error", "centre to target", "speed"):
+        assert any(line.startswith(measure) for line in out.splitlines()), measure  # the number ...
+        explained = [line for line in out.splitlines() if line.startswith(f"  {measure}: ")]
+        assert len(explained) == 1 and len(explained[0]) > len(measure) + 20, measure  # ... and one line on it
+
+
+def test_non_empty_output_is_refused_unless_overwrite(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_run(tmp_path / "run", border_case_ground_truth(), border_case_detections())
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "speeds.png").write_bytes(b"an old figure")
+    assert main([str(bag), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "not empty" in err[0] and "--overwrite" in err[0]
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "speeds.png"]  # untouched
+    assert main([str(bag), "--out", str(out), "--overwrite", "--no-figures"]) == 0
+    # the judge's own files are replaced as a whole (no stale figure of an earlier run), others are kept
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "report.json", "steps.csv"]
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_default_output_dir_is_refused_when_not_empty(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_run(tmp_path / "lt6", border_case_ground_truth(), None)
+    assert main([str(bag), "--no-figures"]) == 0
+    capsys.readouterr()
+    assert main([str(bag), "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert "default output directory" in err and "--overwrite" in err and len(err.splitlines()) == 1
+    assert main([str(bag), "--no-figures", "--overwrite"]) == 0
+
+
+def test_ctrl_c_while_judging_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import flycam_tools.judge as judge
+
+    def interrupted(*_args: object, **_kwargs: object) -> Path:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(judge, "plot_top_view", interrupted)  # the last figure: the others are written by then
+    bag = write_run(tmp_path / "run", border_case_ground_truth(), border_case_detections())
+    summary = tmp_path / "summary.json"
+    assert main([str(bag), "--out", str(tmp_path / "o"), "--summary", str(summary)]) == 130
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [f"flycam-judge: interrupted; nothing written to {tmp_path / 'o'}"]
+    assert captured.out == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no judge folder, no staging folder, no summary
+
+
+def test_ctrl_c_while_the_judge_is_still_importing_is_one_line(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The console entry imports the judge inside its own Ctrl-C guard (a second of imports)."""
+    from flycam_tools import entry
+
+    def interrupted_import(_name: str) -> object:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(entry.importlib, "import_module", interrupted_import)
+    assert entry.main(["judge", "some_bag"]) == 130
+    assert capsys.readouterr().err.splitlines() == ["flycam-judge: interrupted; nothing written"]

@@ -12,13 +12,17 @@ from bagfixtures import DOWN, UP, border_case_ground_truth
 from flycam_agent.geometry import focal_length_px, look_at_optical
 from flycam_tools.metrics import formation_speed, view_ratio
 from flycam_tools.plots import (
+    CAMERA_STATES,
+    camera_states,
     choose_view_rows,
     footprint,
     ground_hit,
+    plot_camera_timeline,
     plot_formation,
     plot_ratios,
     plot_speeds,
     plot_top_view,
+    ratio_figure,
 )
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -86,3 +90,59 @@ def test_long_ratio_series_gets_a_moving_mean(tmp_path: Path) -> None:
     ratio = rng.integers(4, 7, size=1000) / 6.0
     path = plot_ratios(steps, {"view": ratio}, tmp_path / "long.png")
     assert path.stat().st_size > 10_000
+
+
+def _axes_pixels(fig: object) -> np.ndarray:
+    """RGB pixels (H, W, 3) inside the (single) axes of a drawn figure."""
+    fig.canvas.draw()  # type: ignore[attr-defined]
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)  # type: ignore[attr-defined]
+    box = fig.axes[0].get_window_extent()  # type: ignore[attr-defined]
+    height = rgb.shape[0]
+    return rgb[int(height - box.y1) + 2:int(height - box.y0) - 2, int(box.x0) + 2:int(box.x1) - 2]
+
+
+def test_detection_curve_is_visible_on_a_perfect_run() -> None:
+    """Both ratios at 1 for every step: the detection line (orange, C1) must show inside the view-ratio band."""
+    steps = np.arange(60)
+    fig = ratio_figure(steps, {"view ratio": np.ones(60), "detection ratio": np.ones(60)})
+    pixels = _axes_pixels(fig)
+    orange = (pixels[..., 0] > 220) & (pixels[..., 1] > 100) & (pixels[..., 1] < 160) & (pixels[..., 2] < 60)
+    bluish = (pixels[..., 2] > pixels[..., 0] + 40)  # the pale C0 band of the view ratio
+    assert orange.sum() > 200, "the detection ratio is hidden"
+    assert bluish.sum() > 200, "the view ratio is hidden"
+
+
+def test_camera_states() -> None:
+    visible = np.array([[1, 1, 0, 0, 1]], dtype=float)
+    detected = np.array([[1, 0, 0, 1, np.nan]])
+    states = camera_states(visible, detected)
+    labels = [CAMERA_STATES[s][0] for s in states[0]]
+    assert labels == ["target in view, detected", "target in view, not detected", "target out of view",
+                      "target out of view, yet detected", "no detection message"]
+    assert [CAMERA_STATES[s][0] for s in camera_states(None, detected)[0]] == [
+        "detected", "not detected", "not detected", "detected", "no detection message"]
+    assert [CAMERA_STATES[s][0] for s in camera_states(visible, None)[0]] == [
+        "target in view", "target in view", "target out of view", "target out of view", "target in view"]
+    with pytest.raises(ValueError, match="needs visibility, detections or both"):
+        camera_states(None, None)
+
+
+def test_camera_timeline_shows_which_camera_lost_the_target(tmp_path: Path) -> None:
+    """Camera 2 loses the target in the second half: its row turns red there, the others stay green."""
+    k, n = 40, 3
+    visible = np.ones((k, n))
+    visible[20:, 1] = 0.0
+    detected = visible.copy()
+    path = plot_camera_timeline(np.arange(k), [1, 2, 3], visible, detected, tmp_path / "c.png")
+    assert path.read_bytes().startswith(PNG_MAGIC)
+    import matplotlib.image
+
+    rgb = (matplotlib.image.imread(path)[..., :3] * 255).astype(int)
+    red = (rgb[..., 0] > 190) & (rgb[..., 1] < 70) & (rgb[..., 2] < 70)  # #d62728
+    green = (rgb[..., 1] > 140) & (rgb[..., 0] < 80) & (rgb[..., 2] < 80)  # #2ca02c
+    rows_red, cols_red = np.nonzero(red)
+    rows_green, _ = np.nonzero(green)
+    assert red.sum() > 500 and green.sum() > 5 * red.sum() / 2
+    # the red block is one row band (camera 2, in the middle) in the right half of the plot
+    assert rows_green.min() < rows_red.min() and rows_red.max() < rows_green.max()
+    assert cols_red.min() > rgb.shape[1] * 0.4

@@ -96,3 +96,53 @@ def test_cli_rejects_unknown_trajectory() -> None:
                             capture_output=True, text=True, timeout=60, check=False)
     assert result.returncode == 2
     assert "trajectory" in result.stderr and result.stderr.count("\n") == 1
+
+
+# --------------------------------------------------------------------------- errors name what was typed (issue 13)
+
+
+@pytest.mark.parametrize(
+    ("args", "first_words"),
+    [
+        (["--set", "alpah=0.1"], "--set alpah=0.1: unknown scenario key 'alpah' (did you mean 'alpha'?)"),
+        (["--n", "2"], "--n 2: scenario value n_cameras=2 must be >= 3"),
+        (["--n=2"], "--n 2: scenario value n_cameras=2 must be >= 3"),
+        (["--set", "alpha=-1"], "--set alpha=-1: AgentConfig.alpha must be >= 0"),
+        (["--trajectory", "XX"], "--trajectory XX: unknown trajectory 'XX'"),
+        (["--set", "steps=100000"], "--set steps=100000: scenario value steps=100000 exceeds the 200 steps"),
+        (["--scenario", "st", "--n", "4", "--set", "n_cameras=2"], "--set n_cameras=2: scenario value n_cameras=2"),
+    ],
+)
+def test_errors_of_typed_values_name_the_option(
+    args: list[str], first_words: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from flycam_tools.cli import main
+
+    assert main(args) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1
+    assert err[0].startswith(f"flycam-scenario: error: {first_words}"), err[0]
+    assert "lt.yaml" not in err[0] and "st.yaml" not in err[0]
+
+
+def test_errors_of_file_values_name_the_file(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from flycam_tools.cli import main
+
+    path = tmp_path / "mine.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    n_cameras: 2\n")
+    assert main(["--scenario", str(path)]) == 2
+    assert capsys.readouterr().err.startswith(f"flycam-scenario: error: {path}: scenario value n_cameras=2")
+    # the same key typed on the command line fixes it: then the file's value is not an error
+    assert main(["--scenario", str(path), "--n", "5", "--get", "n_cameras"]) == 0
+    assert capsys.readouterr().out.strip() == "5"
+
+
+def test_bad_choice_is_one_line_under_the_given_program_name(capsys: pytest.CaptureFixture[str]) -> None:
+    from flycam_tools.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--prog", "run_formation", "--camera", "render"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["run_formation: error: argument --camera: invalid choice: 'render' "
+                   "(choose from 'rendered', 'projection') (see --help)"]

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import time
@@ -33,12 +34,12 @@ from typing import TextIO
 
 from flycam_tools.cli import OneLineParser
 
-__all__ = ["LOG_FRACTION", "Progress", "ProgressPrinter", "main", "read_progress", "write_progress"]
+__all__ = ["LOG_PARTS", "Progress", "ProgressPrinter", "main", "part_of_run", "read_progress", "write_progress"]
 
 WRITE_PERIOD_S = 0.25
 """The recorder writes the progress file at most this often [s, wall time] (and after the last step)."""
 POLL_S = 0.25
-LOG_FRACTION = 0.1
+LOG_PARTS = 10
 """Not on a terminal: a line each time another tenth of the run is done."""
 CLEAR_LINE = "\033[K"
 
@@ -62,6 +63,11 @@ class Progress:
         if self.steps_per_s > 0 and self.step < self.total:
             parts.append(f"~{math.ceil((self.total - self.step) / self.steps_per_s)} s left")
         return "  ".join(parts)
+
+
+def part_of_run(step: int, total: int) -> int:
+    """Which tenth of the run ``step`` steps of ``total`` are in (0..10; exact integer arithmetic)."""
+    return step * LOG_PARTS // total if total > 0 else 0
 
 
 def write_progress(path: str | os.PathLike[str], progress: Progress) -> None:
@@ -103,10 +109,11 @@ class ProgressPrinter:
             return
         self._last = progress
         if self.tty:
-            self.stream.write(f"\r{self.prefix}{progress.line()}{CLEAR_LINE}")
+            width = shutil.get_terminal_size().columns - 1  # \r must reach the start of a line that did not wrap
+            self.stream.write(f"\r{(self.prefix + progress.line())[:width]}{CLEAR_LINE}")
             self._open_line = True
         else:
-            tenth = math.floor(progress.step / progress.total / LOG_FRACTION) if progress.total > 0 else 0
+            tenth = part_of_run(progress.step, progress.total)
             if tenth <= self._logged_tenth:
                 return
             self._logged_tenth = tenth

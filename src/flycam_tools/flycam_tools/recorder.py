@@ -55,7 +55,7 @@ from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
 from flycam_tools.live_metrics import ground_truth_row
 from flycam_tools.metrics import view_ratio
-from flycam_tools.progress import LOG_FRACTION, WRITE_PERIOD_S, Progress, write_progress
+from flycam_tools.progress import WRITE_PERIOD_S, Progress, part_of_run, write_progress
 from flycam_world.core.trajectories import load_trajectory
 
 __all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
@@ -234,7 +234,7 @@ class RecorderNode(Node):
             self.first_step_wall = now
         done = self.next_step
         last = done >= self.total_steps
-        tenth = int(done / self.total_steps / LOG_FRACTION) if self.total_steps > 0 else 0
+        tenth = part_of_run(done, self.total_steps)
         due_file = self.progress_file is not None and (last or now - self.progress_written_wall >= WRITE_PERIOD_S)
         due_log = tenth > self.progress_logged_tenth
         if not (due_file or due_log):
