@@ -118,7 +118,7 @@ def test_ctrl_c_during_the_run_marks_the_bag(tmp_path: pathlib.Path, ros_env: di
 
     _wait_for(twenty_steps_done, proc, "step 20")
     os.killpg(proc.pid, signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=STOP_TIMEOUT_S)
+    _stdout, stderr = proc.communicate(timeout=STOP_TIMEOUT_S)
     assert proc.returncode == 130, stderr
     status = _bag_status(out / "bag")
     assert status is not None

@@ -3,7 +3,8 @@
 The scenario options are the same everywhere::
 
     [--scenario FILE|lt|st|t1|t2] [--trajectory LT|ST|T1|T2|FILE] [--n N] [--seed S]
-    [--camera rendered|projection] [--heading goal|velocity|hold] [--set name=value ...]
+    [--camera rendered|projection] [--heading goal|velocity|hold] [--mount locked|follow|rigid]
+    [--set name=value ...]
 
 Flags override the file; ``--set`` overrides everything. ``flycam-scenario`` resolves them
 into one validated params file that every process of a distributed run then reads. An error
@@ -22,7 +23,15 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from flycam_agent.scenario import CAMERA_MODES, HEADING_MODES, Scenario, ScenarioError, load_scenario, scenario_to_yaml
+from flycam_agent.scenario import (
+    CAMERA_MODES,
+    CAMERA_MOUNTS,
+    HEADING_MODES,
+    Scenario,
+    ScenarioError,
+    load_scenario,
+    scenario_to_yaml,
+)
 from flycam_world.core.trajectories import load_trajectory
 
 __all__ = ["OPTION_OF_FIELD", "OneLineParser", "add_scenario_arguments", "check_world", "main", "scenario_from_args"]
@@ -33,6 +42,7 @@ OPTION_OF_FIELD: dict[str, str] = {
     "seed": "--seed",
     "camera_mode": "--camera",
     "heading_mode": "--heading",
+    "camera_mount": "--mount",
 }
 """The scenario option of each scenario key that has one (the others are set with ``--set``)."""
 
@@ -55,6 +65,8 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--seed", type=int, default=None, help="seed of every random draw")
     group.add_argument("--camera", choices=CAMERA_MODES, default=None, dest="camera_mode", help="camera mode")
     group.add_argument("--heading", choices=HEADING_MODES, default=None, dest="heading_mode", help="heading mode")
+    group.add_argument("--mount", choices=CAMERA_MOUNTS, default=None, dest="camera_mount",
+                       help="camera mount: locked (stabilised gimbal, the paper), follow (yaw with the body), rigid")
     group.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="assignments",
                        help="override any scenario value (repeatable), e.g. --set alpha=0.1")
 
