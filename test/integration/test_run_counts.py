@@ -3,8 +3,9 @@
 Counted from the bag by step (the step of a message is its header stamp / dk, the stamp of step k
 being exactly k dk): N images per step for every step, exactly one goal per drone per step (and
 its ``step`` field agrees with its stamp), one of every other per-step topic, one step ack per step,
-and one latched camera mounting per drone. Run on both world implementations: each must keep the
-lockstep contract.
+one camera mounting per drone and step (the default mount, ``locked``, is stabilised: its report
+comes every step), and the recorder's 3D scene: one /tf and one /flycam/markers per step, one
+/tf_static. Run on both world implementations: each must keep the lockstep contract.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ N = 12
 STEPS = 60
 NS_PER_STEP = 40_000_000  # dk = 0.04 s
 MOUNTING_SUFFIX = "camera/mounting"
+SCENE_TOPICS = ("/tf", "/flycam/markers")  # the recorder's 3D scene, one message per step
 _DRONE_TOPIC = re.compile(r"^/fc(\d+)/(.+)$")
 
 
@@ -45,12 +47,18 @@ def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: d
     per_step: dict[str, collections.Counter[int]] = collections.defaultdict(collections.Counter)
     images: collections.Counter[int] = collections.Counter()
     goals: collections.Counter[tuple[int, int]] = collections.Counter()
-    mountings: collections.Counter[int] = collections.Counter()
+    mountings: collections.Counter[tuple[int, int]] = collections.Counter()
+    scene: dict[str, collections.Counter[int]] = collections.defaultdict(collections.Counter)
     for topic, _msgtype, record_ns, msg in iter_messages(out / "bag"):
+        if topic in (*SCENE_TOPICS, "/tf_static"):  # TFMessage and MarkerArray have no header of their own
+            stamps = {_stamp_ns(topic, t) for t in (msg.transforms if topic != SCENE_TOPICS[1] else msg.markers)}
+            assert stamps == {record_ns}, f"{topic}: stamps {stamps} in a message recorded at {record_ns} ns"
+            scene[topic][record_ns // NS_PER_STEP] += 1
+            continue
         stamp = _stamp_ns(topic, msg)
         match = _DRONE_TOPIC.match(topic)
         if match and match.group(2) == MOUNTING_SUFFIX:
-            mountings[int(match.group(1))] += 1
+            mountings[(stamp // NS_PER_STEP, int(match.group(1)))] += 1
             continue
         assert stamp % NS_PER_STEP == 0, f"{topic}: stamp {stamp} ns is not a step time"
         assert record_ns == stamp, f"{topic}: recorded at {record_ns} ns, stamped {stamp} ns"
@@ -72,6 +80,9 @@ def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: d
         counts = per_step.get(topic, collections.Counter())
         assert set(counts) == every_step and set(counts.values()) == {1}, f"{topic}: {dict(counts)}"
     assert set(per_step) == set(expected_topics(range(1, N + 1))), "the bag holds unexpected topics"
-    assert mountings == {i: 1 for i in range(1, N + 1)}
+    assert mountings == {(k, i): 1 for k in every_step for i in range(1, N + 1)}
+    for topic in SCENE_TOPICS:
+        assert scene[topic] == {k: 1 for k in every_step}, f"{topic}: {dict(scene[topic])}"
+    assert scene["/tf_static"] == {0: 1}
     print(f"{world}: {STEPS} steps x {N} drones, {sum(images.values())} images, {sum(goals.values())} goals, "
           f"{sum(sum(c.values()) for c in per_step.values())} per-step messages")

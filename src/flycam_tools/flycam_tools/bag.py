@@ -110,7 +110,12 @@ AGENT_TOPICS: dict[str, str] = {
 }
 """Per-drone topics, relative to the namespace ``/fc<i>``, and their types."""
 
-OPTIONAL_GLOBAL_TOPICS: dict[str, str] = {"/flycam/ready": "flycam_msgs/msg/StepAck"}
+OPTIONAL_GLOBAL_TOPICS: dict[str, str] = {
+    "/flycam/ready": "flycam_msgs/msg/StepAck",
+    "/tf": "tf2_msgs/msg/TFMessage",  # the 3D scene the recorder adds (flycam_tools.scene3d)
+    "/tf_static": "tf2_msgs/msg/TFMessage",
+    "/flycam/markers": "visualization_msgs/msg/MarkerArray",
+}
 OPTIONAL_AGENT_TOPICS: dict[str, str] = {
     PROJECTION_SUFFIX: DETECTION_TYPE,
     "camera/mounting": "geometry_msgs/msg/TransformStamped",

@@ -53,7 +53,8 @@ NS_PER_S = 1_000_000_000
 
 
 def ground_truth_row(msg: Any) -> GroundTruthSeries:
-    """The one-step :class:`GroundTruthSeries` of a flycam_msgs/WorldState message (rclpy or rosbags).
+    """The one-step :class:`GroundTruthSeries` of a flycam_msgs/WorldState message (rclpy or rosbags), with the
+    body attitudes, and the odometry origins when the message has one per drone.
 
     Raises ValueError when the arrays have different lengths or a camera quaternion is zero.
     """
@@ -64,6 +65,7 @@ def ground_truth_row(msg: Any) -> GroundTruthSeries:
         raise ValueError(f"WorldState of step {msg.step}: {n} agent ids but arrays of lengths {sorted(lengths)}")
     stamp = msg.header.stamp
     p, v = msg.target_position, msg.target_velocity
+    origins = list(msg.odom_origins)
     return GroundTruthSeries(
         steps=np.array([int(msg.step)]),
         time=np.array([(int(stamp.sec) * NS_PER_S + int(stamp.nanosec)) / NS_PER_S]),
@@ -76,6 +78,9 @@ def ground_truth_row(msg: Any) -> GroundTruthSeries:
         focal_px=float(msg.focal_length_px),
         width=int(msg.image_width),
         height=int(msg.image_height),
+        drone_orientation=np.array([[[q.orientation.x, q.orientation.y, q.orientation.z, q.orientation.w]
+                                     for q in msg.drone_poses]], dtype=float),
+        odom_origin=np.array([[o.x, o.y, o.z] for o in origins], dtype=float) if len(origins) == n else None,
     )
 
 

@@ -30,6 +30,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from flycam_agent.geometry import FloatArray
+from flycam_tools.footprints import GROUND_Z_M, footprint, ground_hit
 from flycam_tools.metrics import GroundTruthSeries, IntArray
 
 __all__ = [
@@ -55,15 +56,9 @@ TOP_VIEW_ROW_IN = 3.6  # height of the row of per-step panels
 TOP_VIEW_TITLE_IN = 0.6
 TOP_VIEW_ASPECT_RANGE = (0.3, 0.65)  # height/width of the path panel; data limits are padded to it
 RATIO_YLIM = (0.0, 1.05)
-GROUND_Z_M = 0.0
-"""Height [m, world] of the ground plane the footprints are drawn on."""
-FOOTPRINT_MAX_RANGE_M = 60.0
-"""Footprint rays that miss the ground (or hit it farther than this, horizontally) are cut here [m]."""
-FOOTPRINT_EDGE_SAMPLES = 12
 N_VIEW_STEPS = 4
 TOP_VIEW_MARGIN_M = 5.0
 FOOTPRINT_ALPHA = 0.12
-MIN_DOWNWARD = 1e-6  # a ray must point down by at least this (z of a unit-ish direction) to hit the ground
 LEGEND_FONTSIZE = "small"
 SMOOTH_MIN_STEPS = 400
 """Ratio plots of longer runs also show a moving mean (the raw 1/N steps blur into a band)."""
@@ -286,40 +281,6 @@ def plot_formation(
     return _save(fig, path)
 
 
-def footprint(
-    camera_position: FloatArray,
-    camera_rotation: FloatArray,
-    focal_px: float,
-    width: int,
-    height: int,
-    *,
-    ground_z: float = GROUND_Z_M,
-    max_range: float = FOOTPRINT_MAX_RANGE_M,
-) -> FloatArray:
-    """Ground footprint of a pinhole camera: closed polygon (M, 2) of world xy points [m].
-
-    The image border is sampled, each border pixel's ray (optical to world with
-    ``camera_rotation``) is cut with the plane z = ``ground_z``; rays that point above the
-    horizon, or meet the ground farther than ``max_range`` horizontally, end at
-    ``max_range``. Exact for a camera looking down at the ground (a quadrilateral).
-    Shape (0, 2) when no part of the image sees the ground.
-    """
-    half_w, half_h = width / 2.0, height / 2.0
-    corners = np.array([[-half_w, -half_h], [half_w, -half_h], [half_w, half_h], [-half_w, half_h]])
-    border = np.concatenate(
-        [
-            np.linspace(corners[j], corners[(j + 1) % 4], FOOTPRINT_EDGE_SAMPLES, endpoint=False)
-            for j in range(len(corners))
-        ]
-    )
-    rays_cam = np.column_stack([border / focal_px, np.ones(len(border))])
-    rays = rays_cam @ np.asarray(camera_rotation, dtype=float).T  # (M, 3) world directions
-    if not np.any(rays[:, 2] < -MIN_DOWNWARD):
-        return np.empty((0, 2))  # the camera sees no ground at all
-    out = np.array([ground_hit(camera_position, ray, ground_z=ground_z, max_range=max_range) for ray in rays])
-    return np.vstack([out, out[:1]])
-
-
 def choose_view_rows(n_steps: int, n_views: int = N_VIEW_STEPS) -> list[int]:
     """``n_views`` row indices spread evenly over ``n_steps`` rows, first and last included."""
     if n_steps <= 0:
@@ -327,26 +288,6 @@ def choose_view_rows(n_steps: int, n_views: int = N_VIEW_STEPS) -> list[int]:
     if n_views <= 0:
         raise ValueError(f"need at least one view, got {n_views}")
     return sorted({round(x) for x in np.linspace(0, n_steps - 1, n_views)})
-
-
-def ground_hit(
-    position: FloatArray,
-    direction: FloatArray,
-    *,
-    ground_z: float = GROUND_Z_M,
-    max_range: float = FOOTPRINT_MAX_RANGE_M,
-) -> FloatArray:
-    """Where the ray from ``position`` [m] along ``direction`` (world) meets z = ``ground_z``: xy [m, world].
-
-    A ray that does not point down, or meets the ground farther than ``max_range``
-    horizontally, ends at that horizontal range; a vertical ray that never meets it ends at ``position``.
-    """
-    pos, d = np.asarray(position, dtype=float), np.asarray(direction, dtype=float)
-    horizontal = float(np.hypot(d[0], d[1]))
-    t_far = max_range / horizontal if horizontal > 0 else np.inf
-    t = (ground_z - pos[2]) / d[2] if d[2] < -MIN_DOWNWARD else np.inf
-    t = min(t, t_far) if t > 0 else t_far
-    return np.asarray(pos[:2] + t * d[:2], dtype=float) if np.isfinite(t) else np.asarray(pos[:2], dtype=float)
 
 
 def _draw_rays(ax: Axes, gt: GroundTruthSeries, row: int, colours: Sequence[object]) -> None:

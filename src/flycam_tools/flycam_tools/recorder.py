@@ -17,9 +17,15 @@ view ratio of the last step; :mod:`flycam_tools.progress`), and logs the same li
 of the run. SIGINT and SIGTERM stop it cleanly: the bag is closed (pending steps written, status
 set) while ROS is still up, so its last log lines reach /rosout too.
 
+The 3D scene (:mod:`flycam_tools.scene3d`), made from messages it records anyway: ``/tf_static``
+(world -> fc<i>/odom at the take-off points; base_link -> camera_optical of a rigid mount),
+``/tf`` per step (fc<i>/odom -> fc<i>/base_link from odometry; base_link -> camera_optical from
+the per-step camera/mounting of a stabilised mount) and ``/flycam/markers`` per step (target,
+drones, footprints, view rays, formation ring), so Foxglove's or RViz's 3D view can show a bag.
+
 Counts in the closing log line: "received" are the messages of the run's topics that came in
 (what the world and the agents published); the bag holds those plus what the recorder writes
-itself: one /flycam/step_ack per complete step.
+itself: one /flycam/step_ack per complete step and the scene (/tf, /tf_static, /flycam/markers).
 
     python -m flycam_tools.recorder --out DIR/bag [--progress FILE] --ros-args --params-file scenario.yaml
 """
@@ -55,8 +61,21 @@ from flycam_tools.bag import RUN_COMPLETE, RUN_STATUS_KEY, RunWriter
 from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
 from flycam_tools.live_metrics import ground_truth_row
-from flycam_tools.metrics import view_ratio
+from flycam_tools.metrics import GroundTruthSeries, view_ratio
 from flycam_tools.progress import WRITE_PERIOD_S, Progress, part_of_run, write_progress
+from flycam_tools.scene3d import (
+    MARKER_TYPE,
+    MARKERS_TOPIC,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    TF_TYPE,
+    WORLD_FRAME,
+    base_frame,
+    odom_frame,
+    scene_markers,
+    tf_message,
+    transform,
+)
 from flycam_world.core.trajectories import load_trajectory
 
 __all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
@@ -131,6 +150,12 @@ class RecorderNode(Node):
         for topic in self.topics:  # fixed connection order: same run, same bag
             self.writer.add_topic(topic.name, topic.msgtype)
         self.writer.add_topic(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck))  # its own acks, written as sent
+        for name, msgtype in ((TF_STATIC_TOPIC, TF_TYPE), (TF_TOPIC, TF_TYPE), (MARKERS_TOPIC, MARKER_TYPE)):
+            self.writer.add_topic(name, msgtype)  # the 3D scene it makes from what it records
+        self.ids = list(range(1, self.scenario.n_cameras + 1))
+        self.stabilised = self.scenario.camera_mount in STABILISED_MOUNTS
+        self.origins_written = False
+        self.scene_written = 0  # messages of the scene (/tf, /tf_static, /flycam/markers) written
         self.pending: dict[int, dict[str, bytes]] = {}
         self.bucket_started: dict[int, float] = {}  # wall time of each pending step's first message
         # drones whose agent messages stopped (killed agent): a step is complete without them
@@ -170,6 +195,9 @@ class RecorderNode(Node):
             stamp = stamp_ns_of_cdr(data)
             if not topic.per_step:
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
+                if topic.msg_class is TransformStamped:  # a rigid camera's mounting: a static transform
+                    self._write_scene_message(TF_STATIC_TOPIC, tf_message(self.writer.typestore, [
+                        self._mounting_transform(deserialize_message(data, TransformStamped), stamp)]), stamp)
                 return
             step = round(stamp / self.period_ns)
             if step < self.next_step:  # a late duplicate of a written step: keep it, after the fact
@@ -230,9 +258,56 @@ class RecorderNode(Node):
             self.writer.write_raw(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck), serialize_message(ack), timestamp_ns=stamp)
             self.acks_sent += 1
         self.next_step = step + 1
-        self._progress(bucket.get(ros_io.GROUND_TRUTH_TOPIC))
+        truth = self._truth(bucket.get(ros_io.GROUND_TRUTH_TOPIC), step)
+        self._write_scene(bucket, stamp, truth)
+        self._progress(truth)
 
-    def _progress(self, ground_truth: bytes | None) -> None:
+    def _truth(self, data: bytes | None, step: int) -> GroundTruthSeries | None:
+        """The ground truth of a step as a one-step series; None when it is missing or unusable."""
+        if data is None:
+            return None
+        try:
+            return ground_truth_row(deserialize_message(data, WorldState))
+        except ValueError as err:
+            self.get_logger().warning(f"step {step}: ground truth unusable for the 3D scene: {err}")
+            return None
+
+    def _write_scene_message(self, topic: str, msg: Any, stamp: int) -> None:
+        self.writer.write(topic, msg, timestamp_ns=stamp)
+        self.scene_written += 1
+
+    def _mounting_transform(self, mounting: TransformStamped, stamp: int) -> Any:
+        """base_link -> camera_optical of a camera/mounting message (its frames are those of the contract)."""
+        t, q = mounting.transform.translation, mounting.transform.rotation
+        return transform(self.writer.typestore, mounting.header.frame_id, mounting.child_frame_id, stamp,
+                         (t.x, t.y, t.z), (q.x, q.y, q.z, q.w))
+
+    def _write_scene(self, bucket: dict[str, bytes], stamp: int, truth: GroundTruthSeries | None) -> None:
+        """/tf_static (once, from the first ground truth), /tf and /flycam/markers of one step."""
+        ts = self.writer.typestore
+        if not self.origins_written and truth is not None and truth.odom_origin is not None:
+            static = [transform(ts, WORLD_FRAME, odom_frame(int(i)), stamp, origin)
+                      for i, origin in zip(truth.agent_ids, truth.odom_origin, strict=True)]
+            self._write_scene_message(TF_STATIC_TOPIC, tf_message(ts, static), stamp)
+            self.origins_written = True
+        transforms = []
+        for i in self.ids:
+            odom_data = bucket.get(ros_io.drone_topic(i, ros_io.ODOM))
+            if odom_data is not None:
+                pose = deserialize_message(odom_data, Odometry).pose.pose
+                p, q = pose.position, pose.orientation
+                transforms.append(transform(ts, odom_frame(i), base_frame(i), stamp, (p.x, p.y, p.z),
+                                            (q.x, q.y, q.z, q.w)))
+            mounting = bucket.get(ros_io.drone_topic(i, ros_io.MOUNTING)) if self.stabilised else None
+            if mounting is not None:
+                transforms.append(self._mounting_transform(deserialize_message(mounting, TransformStamped), stamp))
+        if transforms:
+            self._write_scene_message(TF_TOPIC, tf_message(ts, transforms), stamp)
+        if truth is not None:
+            self._write_scene_message(MARKERS_TOPIC, scene_markers(ts, truth, 0, target_size=self.scenario.target_size),
+                                      stamp)
+
+    def _progress(self, truth: GroundTruthSeries | None) -> None:
         """Update the progress file (at most every WRITE_PERIOD_S, and at the last step) and the log."""
         now = time.monotonic()
         if self.first_step_wall is None:
@@ -244,12 +319,7 @@ class RecorderNode(Node):
         due_log = tenth > self.progress_logged_tenth
         if not (due_file or due_log):
             return
-        ratio: float | None = None
-        if ground_truth is not None:
-            try:
-                ratio = float(view_ratio(ground_truth_row(deserialize_message(ground_truth, WorldState)))[0])
-            except ValueError:
-                ratio = None
+        ratio = float(view_ratio(truth)[0]) if truth is not None else None
         elapsed = now - self.first_step_wall
         rate = (done - 1) / elapsed if elapsed > 0 and done > 1 else 0.0
         progress = Progress(step=done, total=self.total_steps, steps_per_s=rate, view_ratio=ratio)
@@ -279,9 +349,9 @@ class RecorderNode(Node):
         self.writer.close()
         received = sum(self.counts.values())
         self.get_logger().info(
-            f"bag closed ({status}): {received} messages received from the run's topics, plus {self.acks_sent} "
-            f"step acks the recorder wrote itself = {self.writer.message_count} messages in the bag; "
-            f"{self.acks_sent} complete steps")
+            f"bag closed ({status}): {received} messages received from the run's topics, plus what the recorder "
+            f"wrote itself: {self.acks_sent} step acks and {self.scene_written} of the 3D scene (/tf, /tf_static, "
+            f"/flycam/markers) = {self.writer.message_count} messages in the bag; {self.acks_sent} complete steps")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -103,7 +103,7 @@ DEFAULT_ACK_TIMEOUT_S = 30.0
 DEFAULT_WAIT_TIMEOUT_S = 60.0
 RATE_MODE_DEPTH = 1000
 WAIT_POLL_S = 0.01
-LATCHED_SUFFIXES = (f"/{ros_io.MOUNTING}", ros_io.READY_TOPIC)
+LATCHED_SUFFIXES = (f"/{ros_io.MOUNTING}", ros_io.READY_TOPIC, "/tf_static")
 
 
 class ReplayError(FlycamError):
@@ -241,6 +241,8 @@ class PlayResult:
     counts: dict[str, int]
     wall_time_s: float
     sim_time_s: float
+    skipped: tuple[str, ...] = ()
+    """Topics of the bag left out because their message package is not installed (e.g. tf2_msgs: not on PyPI)."""
 
     @property
     def total(self) -> int:
@@ -277,8 +279,16 @@ def _wait_acked(publishers: Sequence[Publisher], timeout_s: float) -> None:
 def play(node: Node, bag: str | Path, options: PlayOptions) -> PlayResult:
     """Play ``bag`` back through publishers of ``node`` (headless entry point of the playback mode)."""
     available = bag_topics(bag)
-    if options.topics is None:
-        topics = dict(available)
+    skipped: list[str] = []
+    if options.topics is None:  # every topic this installation has the message classes of
+        topics = {}
+        for topic, info in available.items():
+            try:
+                message_class(info.msgtype)
+            except ReplayError:
+                skipped.append(topic)
+                continue
+            topics[topic] = info
     else:
         unknown = sorted(set(options.topics) - set(available))
         if unknown:
@@ -330,7 +340,8 @@ def play(node: Node, bag: str | Path, options: PlayOptions) -> PlayResult:
         counts[message.topic] += 1
     _wait_acked(list(waited.values()), options.ack_timeout)
     sim = 0.0 if first_ns is None or last_ns is None else (last_ns - first_ns) / NS_PER_S
-    return PlayResult(counts=counts, wall_time_s=time.monotonic() - start_wall, sim_time_s=sim)
+    return PlayResult(counts=counts, wall_time_s=time.monotonic() - start_wall, sim_time_s=sim,
+                      skipped=tuple(sorted(skipped)))
 
 
 # --------------------------------------------------------------------------- command line
@@ -390,6 +401,9 @@ def _run_playback(node: Node, args: argparse.Namespace) -> int:
     speed = f"{result.sim_time_s / result.wall_time_s:.2f} x real time" if result.wall_time_s > 0 else "instant"
     print(f"replayed {result.total} messages on {len(result.counts)} topics in {result.wall_time_s:.2f} s "
           f"({result.sim_time_s:.2f} s of sim time, {speed})")
+    if result.skipped:
+        print(f"not replayed (their message packages are not installed here, e.g. tf2_msgs, which is not on PyPI): "
+              f"{', '.join(result.skipped)}")
     return EXIT_OK
 
 

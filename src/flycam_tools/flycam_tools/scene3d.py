@@ -1,0 +1,222 @@
+"""The 3D scene of a run for Foxglove and RViz: a TF tree and markers, built from what the recorder receives.
+
+The recorder (:mod:`flycam_tools.recorder`) writes into every bag, from messages it already
+records (the agents' inputs are unchanged):
+
+- ``/tf_static`` (tf2_msgs/TFMessage): ``world -> fc<i>/odom`` for every drone, a pure
+  translation to its take-off point (``odom_origins`` of the first /flycam/ground_truth; odometry
+  axes are parallel to ENU, docs/INTERFACES.md); with a rigid camera mount also
+  ``fc<i>/base_link -> fc<i>/camera_optical`` (the latched ``camera/mounting``).
+- ``/tf`` (tf2_msgs/TFMessage), one per step k, stamped t_k: ``fc<i>/odom -> fc<i>/base_link``
+  from the drone's odometry (what its flight controller measures: drift included when the
+  scenario has ``odometry_drift``), and with a stabilised mount (``locked``, ``follow``)
+  ``fc<i>/base_link -> fc<i>/camera_optical`` from that step's ``camera/mounting``.
+- ``/flycam/markers`` (visualization_msgs/MarkerArray), one per step, frame ``world``, from the
+  ground truth: the target (a cube of ``target_size``), the drone bodies, a label per drone,
+  the optical axis of every camera down to the ground, the cameras' footprints on the ground
+  (:func:`flycam_tools.footprints.footprint`) and the formation ring (drones in id order).
+
+tf2_msgs is not a PyPI wheel, so every message here is built and serialized with rosbags' ROS 2
+Jazzy typestore (standard definitions, as a stock Jazzy install has them). Pure Python + numpy:
+no rclpy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from rosbags.typesys.store import Typestore
+
+from flycam_agent.geometry import FloatArray
+from flycam_tools.footprints import GROUND_Z_M, footprint, ground_hit
+from flycam_tools.metrics import GroundTruthSeries
+
+__all__ = [
+    "MARKERS_TOPIC",
+    "MARKER_TYPE",
+    "TF_STATIC_TOPIC",
+    "TF_TOPIC",
+    "TF_TYPE",
+    "WORLD_FRAME",
+    "base_frame",
+    "camera_frame",
+    "drone_colour",
+    "odom_frame",
+    "scene_markers",
+    "tf_message",
+    "transform",
+]
+
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+MARKERS_TOPIC = "/flycam/markers"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+MARKER_TYPE = "visualization_msgs/msg/MarkerArray"
+WORLD_FRAME = "world"
+NS_PER_S = 1_000_000_000
+
+# visualization_msgs/Marker constants
+CUBE, LINE_STRIP, LINE_LIST, TEXT_VIEW_FACING = 1, 4, 5, 9
+ADD, DELETE = 0, 2
+
+BODY_SIZE_M = (0.6, 0.6, 0.15)
+"""Drawn drone body: a flat box [m], x forward (body axes)."""
+LINE_WIDTH_M = 0.06
+RING_WIDTH_M = 0.08
+LABEL_HEIGHT_M = 0.7
+LABEL_ABOVE_M = 0.8
+FOOTPRINT_LIFT_M = 0.02  # footprints drawn just above the ground so the grid does not hide them
+TARGET_RGBA = (0.9, 0.1, 0.1, 1.0)
+RING_RGBA = (1.0, 1.0, 1.0, 0.8)
+DRONE_RGB: tuple[tuple[float, float, float], ...] = (
+    (0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173), (0.839, 0.153, 0.157),
+    (0.580, 0.404, 0.741), (0.549, 0.337, 0.294), (0.890, 0.467, 0.761), (0.498, 0.498, 0.498),
+    (0.737, 0.741, 0.133), (0.090, 0.745, 0.812),
+)
+"""matplotlib's tab10, the colours of the drones in the judge's figures too."""
+
+
+def odom_frame(agent_id: int) -> str:
+    """``fc<i>/odom``."""
+    return f"fc{agent_id}/odom"
+
+
+def base_frame(agent_id: int) -> str:
+    """``fc<i>/base_link``."""
+    return f"fc{agent_id}/base_link"
+
+
+def camera_frame(agent_id: int) -> str:
+    """``fc<i>/camera_optical``."""
+    return f"fc{agent_id}/camera_optical"
+
+
+def drone_colour(index: int, alpha: float = 1.0) -> tuple[float, float, float, float]:
+    """RGBA of the drone at position ``index`` of the agent ids."""
+    r, g, b = DRONE_RGB[index % len(DRONE_RGB)]
+    return (r, g, b, alpha)
+
+
+def _stamp(ts: Typestore, stamp_ns: int) -> Any:
+    return ts.types["builtin_interfaces/msg/Time"](sec=stamp_ns // NS_PER_S, nanosec=stamp_ns % NS_PER_S)
+
+
+def _header(ts: Typestore, frame: str, stamp_ns: int) -> Any:
+    return ts.types["std_msgs/msg/Header"](stamp=_stamp(ts, stamp_ns), frame_id=frame)
+
+
+def _vector3(ts: Typestore, v: Sequence[float] | FloatArray) -> Any:
+    return ts.types["geometry_msgs/msg/Vector3"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def _point(ts: Typestore, v: Sequence[float] | FloatArray) -> Any:
+    return ts.types["geometry_msgs/msg/Point"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def _quaternion(ts: Typestore, q: Sequence[float] | FloatArray) -> Any:
+    return ts.types["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+
+def transform(
+    ts: Typestore,
+    parent: str,
+    child: str,
+    stamp_ns: int,
+    translation: Sequence[float] | FloatArray,
+    rotation_xyzw: Sequence[float] | FloatArray = (0.0, 0.0, 0.0, 1.0),
+) -> Any:
+    """geometry_msgs/TransformStamped ``parent -> child`` (child's pose in the parent frame) at ``stamp_ns``."""
+    return ts.types["geometry_msgs/msg/TransformStamped"](
+        header=_header(ts, parent, stamp_ns),
+        child_frame_id=child,
+        transform=ts.types["geometry_msgs/msg/Transform"](translation=_vector3(ts, translation),
+                                                          rotation=_quaternion(ts, rotation_xyzw)),
+    )
+
+
+def tf_message(ts: Typestore, transforms: Sequence[Any]) -> Any:
+    """tf2_msgs/TFMessage holding ``transforms``."""
+    return ts.types[TF_TYPE](transforms=list(transforms))
+
+
+def _marker(
+    ts: Typestore,
+    stamp_ns: int,
+    ns: str,
+    marker_id: int,
+    marker_type: int,
+    *,
+    rgba: tuple[float, float, float, float],
+    scale: Sequence[float] = (1.0, 1.0, 1.0),
+    position: Sequence[float] | FloatArray = (0.0, 0.0, 0.0),
+    orientation: Sequence[float] | FloatArray = (0.0, 0.0, 0.0, 1.0),
+    points: Sequence[Sequence[float] | FloatArray] = (),
+    text: str = "",
+    action: int = ADD,
+) -> Any:
+    types = ts.types
+    return types["visualization_msgs/msg/Marker"](
+        header=_header(ts, WORLD_FRAME, stamp_ns),
+        ns=ns,
+        id=marker_id,
+        type=marker_type,
+        action=action,
+        pose=types["geometry_msgs/msg/Pose"](position=_point(ts, position), orientation=_quaternion(ts, orientation)),
+        scale=_vector3(ts, scale),
+        color=types["std_msgs/msg/ColorRGBA"](r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
+        lifetime=types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),  # until replaced at the next step
+        frame_locked=False,
+        points=[_point(ts, p) for p in points],
+        colors=[],
+        texture_resource="",
+        texture=types["sensor_msgs/msg/CompressedImage"](header=_header(ts, "", 0), format="",
+                                                          data=np.zeros(0, dtype=np.uint8)),
+        uv_coordinates=[],
+        text=text,
+        mesh_resource="",
+        mesh_file=types["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, dtype=np.uint8)),
+        mesh_use_embedded_materials=False,
+    )
+
+
+def scene_markers(ts: Typestore, gt: GroundTruthSeries, row: int, *, target_size: float) -> Any:
+    """visualization_msgs/MarkerArray of row ``row`` of ``gt`` (world frame, stamped with its time).
+
+    Namespaces (ids = index of the drone in ``agent_ids``): ``target``, ``drones`` (bodies at the
+    true poses), ``labels`` (``fc<i>``), ``view_rays`` (optical axis to the ground, one LINE_LIST),
+    ``footprints`` (image border on the ground, one LINE_STRIP per camera), ``formation`` (the ring).
+    """
+    stamp_ns = round(float(gt.time[row]) * NS_PER_S)
+    markers = [_marker(ts, stamp_ns, "target", 0, CUBE, rgba=TARGET_RGBA, scale=(target_size,) * 3,
+                       position=gt.target_position[row])]
+    positions = gt.drone_position[row]
+    orientations = gt.drone_orientation[row] if gt.drone_orientation is not None else None
+    rays: list[FloatArray] = []
+    for col, agent in enumerate(gt.agent_ids):
+        pos = positions[col]
+        colour = drone_colour(col)
+        body_q = orientations[col] if orientations is not None else (0.0, 0.0, 0.0, 1.0)
+        markers.append(_marker(ts, stamp_ns, "drones", col, CUBE, rgba=colour, scale=BODY_SIZE_M, position=pos,
+                               orientation=body_q))
+        markers.append(_marker(ts, stamp_ns, "labels", col, TEXT_VIEW_FACING, rgba=(1.0, 1.0, 1.0, 1.0),
+                               scale=(0.0, 0.0, LABEL_HEIGHT_M), position=pos + np.array([0.0, 0.0, LABEL_ABOVE_M]),
+                               text=f"fc{int(agent)}"))
+        rotation = gt.camera_rotation[row, col]
+        hit = ground_hit(pos, rotation[:, 2])
+        rays += [pos, np.array([hit[0], hit[1], GROUND_Z_M])]
+        polygon = footprint(pos, rotation, gt.focal_px, gt.width, gt.height)
+        if polygon.size:
+            ground = [(x, y, GROUND_Z_M + FOOTPRINT_LIFT_M) for x, y in polygon]
+            markers.append(_marker(ts, stamp_ns, "footprints", col, LINE_STRIP, rgba=colour,
+                                   scale=(LINE_WIDTH_M, 0.0, 0.0), points=ground))
+        else:  # this camera sees no ground now: remove its footprint of an earlier step
+            markers.append(_marker(ts, stamp_ns, "footprints", col, LINE_STRIP, rgba=colour, action=DELETE))
+    markers.append(_marker(ts, stamp_ns, "view_rays", 0, LINE_LIST, rgba=(1.0, 1.0, 0.4, 0.9),
+                           scale=(LINE_WIDTH_M / 2, 0.0, 0.0), points=rays))
+    if gt.n_agents >= 2:
+        ring = [*positions, positions[0]]
+        markers.append(_marker(ts, stamp_ns, "formation", 0, LINE_STRIP, rgba=RING_RGBA,
+                               scale=(RING_WIDTH_M, 0.0, 0.0), points=ring))
+    return ts.types[MARKER_TYPE](markers=markers)
