@@ -89,6 +89,8 @@ def test_chained_transforms_give_the_ground_truth_camera_poses(tmp_path: pathlib
     for stamp, msg in truth.items():
         p = msg.target_position
         assert targets[stamp] == (p.x, p.y, p.z)
+        target_frame = lookup("world", "target", stamp)
+        assert tuple(target_frame[0]) == (p.x, p.y, p.z) and np.array_equal(target_frame[1], np.eye(3))
         for col, agent in enumerate(msg.agent_ids):
             chain = _compose(_compose(lookup("world", f"fc{agent}/odom", stamp),
                                       lookup(f"fc{agent}/odom", f"fc{agent}/base_link", stamp)),

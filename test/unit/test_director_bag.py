@@ -180,3 +180,51 @@ def test_cli_errors_are_one_line(
     err = capsys.readouterr().err
     assert err.startswith("flycam-director: error: ") and err.count("\n") == 1
     assert re.search(match, err), err
+
+
+def test_video_is_h264_that_browsers_play_with_one_frame_per_step(tmp_path: Path) -> None:
+    """H.264 (not mp4v), yuv420p, the index (moov) before the frames, and one frame per step, read back
+    with the library that wrote it."""
+    from flycam_tools.video import read_frames, video_info
+
+    bag, _gt, _det = write_ring_bag(tmp_path / "run", images=True)
+    result = director.run(bag, tmp_path / "d", tau_min=5, tau_max=9)
+    info = video_info(result.video_path)  # type: ignore[arg-type]
+    layout = frame_layout(N, W, W)
+    assert (info.codec, info.pixel_format, info.frames) == ("h264", "yuv420p", K)
+    assert (info.width, info.height) == (layout.width, layout.height) and info.width % 2 == 0 == info.height % 2
+    assert info.fps == pytest.approx(director.VIDEO_FPS)
+    data = (tmp_path / "d" / "best_view.mp4").read_bytes()
+    assert data[4:8] == b"ftyp" and 0 < data.find(b"moov") < data.find(b"mdat")  # faststart
+    assert b"avc1" in data[: data.find(b"mdat")]
+    assert len(list(read_frames(result.video_path))) == K  # type: ignore[arg-type]
+
+
+def test_odd_frame_sizes_are_padded_to_even(tmp_path: Path) -> None:
+    from flycam_tools.video import H264Writer, read_frames, video_info
+
+    path = tmp_path / "odd.mp4"
+    frame = np.full((45, 61, 3), 200, dtype=np.uint8)
+    with H264Writer(path, 61, 45, 25.0) as video:
+        for _ in range(3):
+            video.write(frame)
+    info = video_info(path)
+    assert (info.width, info.height, info.frames) == (62, 46, 3)
+    decoded = next(iter(read_frames(path))).astype(int)
+    assert np.abs(decoded[:44, :60] - 200).max() <= 6  # yuv420p: limited range, chroma of 2 x 2 pixels
+    assert decoded[45:, :].max() <= 16  # the padding row is black
+    with pytest.raises(ValueError, match=r"frame must be \(45, 61, 3\) uint8"), H264Writer(path, 61, 45, 25.0) as v:
+        v.write(np.zeros((10, 10, 3), dtype=np.uint8))
+
+
+def test_non_empty_output_is_refused_unless_overwrite(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag, _, _ = write_ring_bag(tmp_path / "run", images=False)
+    out = tmp_path / "d"
+    out.mkdir()
+    (out / "frame_3.png").write_bytes(b"an old frame")
+    assert director.main([str(bag), "--out", str(out), "--no-video"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not empty" in err and "--overwrite" in err
+    assert [p.name for p in out.iterdir()] == ["frame_3.png"]
+    assert director.main([str(bag), "--out", str(out), "--no-video", "--overwrite"]) == 0
+    assert [p.name for p in out.iterdir()] == ["schedule.csv"]  # the old frame of an earlier run is gone

@@ -62,3 +62,25 @@ def test_bad_input_is_one_line_exit_2(tmp_path: pathlib.Path, args: list[str], m
     assert message in result.stderr
     assert result.stderr.strip().count("\n") == 0 and "Traceback" not in result.stderr
     assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_non_empty_out_is_refused_unless_overwrite(tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    args = [sys.executable, "-m", "flycam_tools.sim", "--camera", "projection", "--set", "steps=5", "--out", str(out)]
+    refused = subprocess.run(args, capture_output=True, text=True, timeout=120, check=False)
+    assert refused.returncode == 2
+    assert refused.stderr.splitlines() == [f"flycam-sim: error: --out {out}: directory is not empty; choose another "
+                                           "--out DIR, or pass --overwrite to replace the results in it"]
+    assert (out / "summary.json").read_text() == "{}"
+    done = subprocess.run([*args, "--overwrite"], capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / "summary.json").read_text())["steps"] == 5
+    assert sorted(p.name for p in out.iterdir()) == ["run.npz", "scenario.yaml", "summary.json"]
+
+
+def test_help_has_no_markup() -> None:
+    out = subprocess.run([sys.executable, "-m", "flycam_tools.sim", "--help"], capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    assert "``" not in out and "flycam-sim: run one scenario in a single process" in " ".join(out.split())

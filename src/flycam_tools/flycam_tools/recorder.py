@@ -20,7 +20,7 @@ set) while ROS is still up, so its last log lines reach /rosout too.
 The 3D scene (:mod:`flycam_tools.scene3d`), made from messages it records anyway: ``/tf_static``
 (world -> fc<i>/odom at the take-off points; base_link -> camera_optical of a rigid mount),
 ``/tf`` per step (fc<i>/odom -> fc<i>/base_link from odometry; base_link -> camera_optical from
-the per-step camera/mounting of a stabilised mount) and ``/flycam/markers`` per step (target,
+the per-step camera/mounting of a stabilised mount; world -> target) and ``/flycam/markers`` per step (target,
 drones, footprints, view rays, formation ring), so Foxglove's or RViz's 3D view can show a bag.
 
 Counts in the closing log line: "received" are the messages of the run's topics that came in
@@ -66,6 +66,7 @@ from flycam_tools.progress import WRITE_PERIOD_S, Progress, part_of_run, write_p
 from flycam_tools.scene3d import (
     MARKER_TYPE,
     MARKERS_TOPIC,
+    TARGET_FRAME,
     TF_STATIC_TOPIC,
     TF_TOPIC,
     TF_TYPE,
@@ -301,6 +302,8 @@ class RecorderNode(Node):
             mounting = bucket.get(ros_io.drone_topic(i, ros_io.MOUNTING)) if self.stabilised else None
             if mounting is not None:
                 transforms.append(self._mounting_transform(deserialize_message(mounting, TransformStamped), stamp))
+        if truth is not None:
+            transforms.append(transform(ts, WORLD_FRAME, TARGET_FRAME, stamp, truth.target_position[0]))
         if transforms:
             self._write_scene_message(TF_TOPIC, tf_message(ts, transforms), stamp)
         if truth is not None:

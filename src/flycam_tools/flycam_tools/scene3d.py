@@ -10,7 +10,8 @@ records (the agents' inputs are unchanged):
 - ``/tf`` (tf2_msgs/TFMessage), one per step k, stamped t_k: ``fc<i>/odom -> fc<i>/base_link``
   from the drone's odometry (what its flight controller measures: drift included when the
   scenario has ``odometry_drift``), and with a stabilised mount (``locked``, ``follow``)
-  ``fc<i>/base_link -> fc<i>/camera_optical`` from that step's ``camera/mounting``.
+  ``fc<i>/base_link -> fc<i>/camera_optical`` from that step's ``camera/mounting``; and
+  ``world -> target`` (the ground-truth target centre, axes of the world), for a view that follows it.
 - ``/flycam/markers`` (visualization_msgs/MarkerArray), one per step, frame ``world``, from the
   ground truth: the target (a cube of ``target_size``), the drone bodies, a label per drone,
   the optical axis of every camera down to the ground, the cameras' footprints on the ground
@@ -36,6 +37,7 @@ from flycam_tools.metrics import GroundTruthSeries
 __all__ = [
     "MARKERS_TOPIC",
     "MARKER_TYPE",
+    "TARGET_FRAME",
     "TF_STATIC_TOPIC",
     "TF_TOPIC",
     "TF_TYPE",
@@ -55,6 +57,7 @@ MARKERS_TOPIC = "/flycam/markers"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 MARKER_TYPE = "visualization_msgs/msg/MarkerArray"
 WORLD_FRAME = "world"
+TARGET_FRAME = "target"
 NS_PER_S = 1_000_000_000
 
 # visualization_msgs/Marker constants
