@@ -51,15 +51,17 @@ def test_a_run_in_a_log_shows_progress_and_says_what_it_counted(tmp_path: pathli
     log = (out / "logs" / "recorder.log").read_text()
     assert "Failed to publish log message to rosout" not in log
     closing = [line for line in log.splitlines() if "bag closed" in line][-1]
-    match = re.search(r"bag closed \(complete\): (\d+) messages received from the run's topics, plus (\d+) step "
-                      r"acks the recorder wrote itself = (\d+) messages in the bag", closing)
+    match = re.search(r"bag closed \(complete\): (\d+) messages received from the run's topics, plus what the "
+                      r"recorder wrote itself: (\d+) step acks and (\d+) of the 3D scene \(/tf, /tf_static, "
+                      r"/flycam/markers\) = (\d+) messages in the bag", closing)
     assert match, closing
-    received, acks, in_bag = (int(g) for g in match.groups())
+    received, acks, scene, in_bag = (int(g) for g in match.groups())
     counts = read_run(out / "bag").message_counts
     assert in_bag == sum(counts.values())
     assert acks == counts["/flycam/step_ack"] == 40
+    assert scene == counts["/tf"] + counts["/tf_static"] + counts["/flycam/markers"] == 40 + 1 + 40
     assert received == 40 * (8 * 4 + 2) + 4  # 8 N + 2 per step, and one latched mounting per drone
-    assert received + acks == in_bag
+    assert received + acks + scene == in_bag
     assert "what these are" in result.stdout  # the judge explains its numbers
 
 

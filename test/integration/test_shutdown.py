@@ -70,13 +70,16 @@ def test_stop_mid_run_keeps_every_step(tmp_path: pathlib.Path, ros_env: dict[str
     assert _processes_mentioning(str(out)) == []
     record = read_run(out / "bag")  # rosbags: metadata and every message readable
     assert record.ground_truth is not None
+    assert (record.run_status or "").startswith("stopped at step"), record.run_status  # not "complete"
     steps = record.ground_truth.steps
     assert len(steps) > 10 and list(steps) == list(range(len(steps)))
     assert len(steps) < 2000, "the stop came after the end"
     # every step before the stop is complete: 8 N + 2 messages (the last step may be cut)
     per_step: collections.Counter[int] = collections.Counter()
     for topic, _type, stamp, _msg in iter_messages(out / "bag", raw=True):
-        if topic not in ("/flycam/step_ack",) and not topic.endswith("/camera/mounting"):
+        # the run's own messages: not the recorder's acks and 3D scene, nor the camera mountings
+        if topic not in ("/flycam/step_ack", "/tf", "/tf_static", "/flycam/markers") and \
+                not topic.endswith("/camera/mounting"):
             per_step[round(stamp / 40_000_000)] += 1
     last = max(per_step)
     assert all(per_step[k] == 8 * N + 2 for k in range(last)), {k: c for k, c in per_step.items() if c != 8 * N + 2}
