@@ -4,8 +4,8 @@ Counted from the bag by step (the step of a message is its header stamp / dk, th
 being exactly k dk): N images per step for every step, exactly one goal per drone per step (and
 its ``step`` field agrees with its stamp), one of every other per-step topic, one step ack per step,
 and the camera mounting: one per drone and step for a stabilised mount (locked, the default), one
-latched per drone for a rigid camera. Run on both world implementations: each must keep the
-lockstep contract.
+latched per drone for a rigid camera; and the recorder's 3D scene: one /tf and one /flycam/markers
+per step, one /tf_static. Run on both world implementations: each must keep the lockstep contract.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ N = 12
 STEPS = 60
 NS_PER_STEP = 40_000_000  # dk = 0.04 s
 MOUNTING_SUFFIX = "camera/mounting"
+SCENE_TOPICS = ("/tf", "/flycam/markers")  # the recorder's 3D scene, one message per step
 _DRONE_TOPIC = re.compile(r"^/fc(\d+)/(.+)$")
 
 
@@ -48,7 +49,13 @@ def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: d
     images: collections.Counter[int] = collections.Counter()
     goals: collections.Counter[tuple[int, int]] = collections.Counter()
     mountings: collections.Counter[tuple[int, int]] = collections.Counter()  # (stamp step, drone)
+    scene: dict[str, collections.Counter[int]] = collections.defaultdict(collections.Counter)
     for topic, _msgtype, record_ns, msg in iter_messages(out / "bag"):
+        if topic in (*SCENE_TOPICS, "/tf_static"):  # TFMessage and MarkerArray have no header of their own
+            stamps = {_stamp_ns(topic, t) for t in (msg.transforms if topic != SCENE_TOPICS[1] else msg.markers)}
+            assert stamps == {record_ns}, f"{topic}: stamps {stamps} in a message recorded at {record_ns} ns"
+            scene[topic][record_ns // NS_PER_STEP] += 1
+            continue
         stamp = _stamp_ns(topic, msg)
         match = _DRONE_TOPIC.match(topic)
         if match and match.group(2) == MOUNTING_SUFFIX:
@@ -79,5 +86,8 @@ def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: d
         assert mountings == {(k, i): 1 for k in every_step for i in range(1, N + 1)}
     else:
         assert mountings == {(0, i): 1 for i in range(1, N + 1)}
+    for topic in SCENE_TOPICS:
+        assert scene[topic] == {k: 1 for k in every_step}, f"{topic}: {dict(scene[topic])}"
+    assert scene["/tf_static"] == {0: 1 if scenario.camera_mount in STABILISED_MOUNTS else 1 + N}
     print(f"{world}: {STEPS} steps x {N} drones, {sum(images.values())} images, {sum(goals.values())} goals, "
           f"{sum(sum(c.values()) for c in per_step.values())} per-step messages")

@@ -17,7 +17,6 @@ time is printed at the end.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -34,6 +33,7 @@ from matplotlib.figure import Figure
 
 import flycam_tools
 from flycam_agent.common.scenario import Scenario
+from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
 from flycam_tools.metrics import turn_response, turn_steps
 from flycam_tools.sweep import DEFAULT_CACHE, Sweep, cache_key, load_sweep, run_sweep, sweep_file
@@ -624,7 +624,7 @@ def make_figures(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description="Draw the paper's experiment figures from the sweeps.")
+    parser = OneLineParser(prog=PROG, description="Draw the paper's experiment figures from the sweeps.")
     parser.add_argument("--cache", type=pathlib.Path, default=DEFAULT_CACHE, help=f"sweep cache ({DEFAULT_CACHE})")
     parser.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help=f"output directory ({DEFAULT_OUT})")
     parser.add_argument("--jobs", type=int, default=None, help="worker processes for missing runs (default: all)")

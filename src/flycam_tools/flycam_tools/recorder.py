@@ -8,15 +8,31 @@ bytes unchanged with rosbags. Messages are grouped by step (from their header st
 record time, and ``/flycam/step_ack`` tells the world it may go on. So the lockstep never
 outruns the recorder, and the same run gives the same bag, byte for byte.
 
-Bag metadata (rosbag2 ``custom_data``): ``flycam.scenario`` (resolved scenario YAML) and
-``flycam.version``.
+Bag metadata (rosbag2 ``custom_data``): ``flycam.scenario`` (resolved scenario YAML),
+``flycam.version`` and ``flycam.run_status``: ``complete`` when all K steps of the scenario were
+stored, else ``stopped at step k of K`` (steps 0..k-1 stored; a Ctrl-C, a world that failed).
 
-    python -m flycam_tools.recorder --out DIR/bag --ros-args --params-file scenario.yaml
+Progress: with ``--progress FILE`` the recorder keeps FILE up to date (steps stored, steps/s, the
+view ratio of the last step; :mod:`flycam_tools.progress`), and logs the same line at every tenth
+of the run. SIGINT and SIGTERM stop it cleanly: the bag is closed (pending steps written, status
+set) while ROS is still up, so its last log lines reach /rosout too.
+
+The 3D scene (:mod:`flycam_tools.scene3d`), made from messages it records anyway: ``/tf_static``
+(world -> fc<i>/odom at the take-off points; base_link -> camera_optical of a rigid mount),
+``/tf`` per step (fc<i>/odom -> fc<i>/base_link from odometry; base_link -> camera_optical from
+the per-step camera/mounting of a stabilised mount; world -> target) and ``/flycam/markers`` per step (target,
+drones, footprints, view rays, formation ring), so Foxglove's or RViz's 3D view can show a bag.
+
+Counts in the closing log line: "received" are the messages of the run's topics that came in
+(what the world and the agents published); the bag holds those plus what the recorder writes
+itself: one /flycam/step_ack per complete step and the scene (/tf, /tf_static, /flycam/markers).
+
+    python -m flycam_tools.recorder --out DIR/bag [--progress FILE] --ros-args --params-file scenario.yaml
 """
 
 from __future__ import annotations
 
-import argparse
+import signal
 import struct
 import sys
 import time
@@ -30,7 +46,8 @@ from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
@@ -40,8 +57,27 @@ import flycam_tools
 from flycam_agent.common.scenario import STABILISED_MOUNTS, Scenario, scenario_to_yaml
 from flycam_agent.ros import ros_io
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare, WorldState
-from flycam_tools.bag import RunWriter
+from flycam_tools.bag import RUN_COMPLETE, RUN_STATUS_KEY, RunWriter
+from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
+from flycam_tools.live_metrics import ground_truth_row
+from flycam_tools.metrics import GroundTruthSeries, view_ratio
+from flycam_tools.progress import WRITE_PERIOD_S, Progress, part_of_run, write_progress
+from flycam_tools.scene3d import (
+    MARKER_TYPE,
+    MARKERS_TOPIC,
+    TARGET_FRAME,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    TF_TYPE,
+    WORLD_FRAME,
+    base_frame,
+    odom_frame,
+    scene_markers,
+    tf_message,
+    transform,
+)
+from flycam_world.core.trajectories import load_trajectory
 
 __all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
 
@@ -99,9 +135,14 @@ def stamp_ns_of_cdr(data: bytes) -> int:
 class RecorderNode(Node):
     """Records a run; acknowledges each complete step on /flycam/step_ack."""
 
-    def __init__(self, output: str) -> None:
+    def __init__(self, output: str, *, progress_file: str | None = None) -> None:
         super().__init__("recorder")
         self.scenario = ros_io.declare_scenario(self)
+        self.total_steps = self.scenario.steps or load_trajectory(self.scenario.trajectory).steps
+        self.progress_file = progress_file
+        self.first_step_wall: float | None = None
+        self.progress_written_wall = -float("inf")
+        self.progress_logged_tenth = -1
         self.topics = run_topics(self.scenario)
         self.per_step = [t for t in self.topics if t.per_step]
         self.period_ns = round(self.scenario.control_period * 1e9)
@@ -110,6 +151,12 @@ class RecorderNode(Node):
         for topic in self.topics:  # fixed connection order: same run, same bag
             self.writer.add_topic(topic.name, topic.msgtype)
         self.writer.add_topic(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck))  # its own acks, written as sent
+        for name, msgtype in ((TF_STATIC_TOPIC, TF_TYPE), (TF_TOPIC, TF_TYPE), (MARKERS_TOPIC, MARKER_TYPE)):
+            self.writer.add_topic(name, msgtype)  # the 3D scene it makes from what it records
+        self.ids = list(range(1, self.scenario.n_cameras + 1))
+        self.stabilised = self.scenario.camera_mount in STABILISED_MOUNTS
+        self.origins_written = False
+        self.scene_written = 0  # messages of the scene (/tf, /tf_static, /flycam/markers) written
         self.pending: dict[int, dict[str, bytes]] = {}
         self.bucket_started: dict[int, float] = {}  # wall time of each pending step's first message
         # drones whose agent messages stopped (killed agent): a step is complete without them
@@ -119,6 +166,7 @@ class RecorderNode(Node):
         self.next_step = 0  # first step not yet written
         self.counts = {t.name: 0 for t in self.topics}
         self.acks_sent = 0
+        self.stop_requested = False
         self.subscriptions_made: list[Any] = []
         for topic in self.topics:
             qos = ros_io.LATCHED_QOS if not topic.per_step else ros_io.RECORDER_QOS
@@ -148,6 +196,9 @@ class RecorderNode(Node):
             stamp = stamp_ns_of_cdr(data)
             if not topic.per_step:
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
+                if topic.msg_class is TransformStamped:  # a rigid camera's mounting: a static transform
+                    self._write_scene_message(TF_STATIC_TOPIC, tf_message(self.writer.typestore, [
+                        self._mounting_transform(deserialize_message(data, TransformStamped), stamp)]), stamp)
                 return
             step = round(stamp / self.period_ns)
             if step < self.next_step:  # a late duplicate of a written step: keep it, after the fact
@@ -208,27 +259,127 @@ class RecorderNode(Node):
             self.writer.write_raw(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck), serialize_message(ack), timestamp_ns=stamp)
             self.acks_sent += 1
         self.next_step = step + 1
+        truth = self._truth(bucket.get(ros_io.GROUND_TRUTH_TOPIC), step)
+        self._write_scene(bucket, stamp, truth)
+        self._progress(truth)
+
+    def _truth(self, data: bytes | None, step: int) -> GroundTruthSeries | None:
+        """The ground truth of a step as a one-step series; None when it is missing or unusable."""
+        if data is None:
+            return None
+        try:
+            return ground_truth_row(deserialize_message(data, WorldState))
+        except ValueError as err:
+            self.get_logger().warning(f"step {step}: ground truth unusable for the 3D scene: {err}")
+            return None
+
+    def _write_scene_message(self, topic: str, msg: Any, stamp: int) -> None:
+        self.writer.write(topic, msg, timestamp_ns=stamp)
+        self.scene_written += 1
+
+    def _mounting_transform(self, mounting: TransformStamped, stamp: int) -> Any:
+        """base_link -> camera_optical of a camera/mounting message (its frames are those of the contract)."""
+        t, q = mounting.transform.translation, mounting.transform.rotation
+        return transform(self.writer.typestore, mounting.header.frame_id, mounting.child_frame_id, stamp,
+                         (t.x, t.y, t.z), (q.x, q.y, q.z, q.w))
+
+    def _write_scene(self, bucket: dict[str, bytes], stamp: int, truth: GroundTruthSeries | None) -> None:
+        """/tf_static (once, from the first ground truth), /tf and /flycam/markers of one step."""
+        ts = self.writer.typestore
+        if not self.origins_written and truth is not None and truth.odom_origin is not None:
+            static = [transform(ts, WORLD_FRAME, odom_frame(int(i)), stamp, origin)
+                      for i, origin in zip(truth.agent_ids, truth.odom_origin, strict=True)]
+            self._write_scene_message(TF_STATIC_TOPIC, tf_message(ts, static), stamp)
+            self.origins_written = True
+        transforms = []
+        for i in self.ids:
+            odom_data = bucket.get(ros_io.drone_topic(i, ros_io.ODOM))
+            if odom_data is not None:
+                pose = deserialize_message(odom_data, Odometry).pose.pose
+                p, q = pose.position, pose.orientation
+                transforms.append(transform(ts, odom_frame(i), base_frame(i), stamp, (p.x, p.y, p.z),
+                                            (q.x, q.y, q.z, q.w)))
+            mounting = bucket.get(ros_io.drone_topic(i, ros_io.MOUNTING)) if self.stabilised else None
+            if mounting is not None:
+                transforms.append(self._mounting_transform(deserialize_message(mounting, TransformStamped), stamp))
+        if truth is not None:
+            transforms.append(transform(ts, WORLD_FRAME, TARGET_FRAME, stamp, truth.target_position[0]))
+        if transforms:
+            self._write_scene_message(TF_TOPIC, tf_message(ts, transforms), stamp)
+        if truth is not None:
+            self._write_scene_message(MARKERS_TOPIC, scene_markers(ts, truth, 0, target_size=self.scenario.target_size),
+                                      stamp)
+
+    def _progress(self, truth: GroundTruthSeries | None) -> None:
+        """Update the progress file (at most every WRITE_PERIOD_S, and at the last step) and the log."""
+        now = time.monotonic()
+        if self.first_step_wall is None:
+            self.first_step_wall = now
+        done = self.next_step
+        last = done >= self.total_steps
+        tenth = part_of_run(done, self.total_steps)
+        due_file = self.progress_file is not None and (last or now - self.progress_written_wall >= WRITE_PERIOD_S)
+        due_log = tenth > self.progress_logged_tenth
+        if not (due_file or due_log):
+            return
+        ratio = float(view_ratio(truth)[0]) if truth is not None else None
+        elapsed = now - self.first_step_wall
+        rate = (done - 1) / elapsed if elapsed > 0 and done > 1 else 0.0
+        progress = Progress(step=done, total=self.total_steps, steps_per_s=rate, view_ratio=ratio)
+        if due_file and self.progress_file is not None:
+            try:
+                write_progress(self.progress_file, progress)
+            except OSError as err:
+                self.get_logger().warning(f"cannot write the progress file {self.progress_file}: {err}")
+                self.progress_file = None
+            self.progress_written_wall = now
+        if due_log:
+            self.progress_logged_tenth = tenth
+            self.get_logger().info(progress.line())
+
+    def run_status(self) -> str:
+        """``complete`` when every step of the scenario is stored, else ``stopped at step k of K``."""
+        if self.next_step >= self.total_steps:
+            return RUN_COMPLETE
+        return f"stopped at step {self.next_step} of {self.total_steps}"
 
     def close(self) -> None:
-        """Write what is still pending (incomplete steps at a stop), then finish the bag."""
+        """Mark the run complete or stopped, write what is pending (incomplete steps at a stop), finish the bag."""
+        status = self.run_status()  # before the incomplete steps are written: they do not count
+        self.writer.set_custom_data(RUN_STATUS_KEY, status)
         for step in sorted(self.pending):
             self._write_step(step)
         self.writer.close()
-        total = sum(self.counts.values())
-        self.get_logger().info(f"bag closed: {total} messages, {self.acks_sent} complete steps")
+        received = sum(self.counts.values())
+        self.get_logger().info(
+            f"bag closed ({status}): {received} messages received from the run's topics, plus what the recorder "
+            f"wrote itself: {self.acks_sent} step acks and {self.scene_written} of the 3D scene (/tf, /tf_static, "
+            f"/flycam/markers) = {self.writer.message_count} messages in the bag; {self.acks_sent} complete steps")
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point ``flycam-recorder``: ``--out BAG_DIR`` then ROS arguments."""
     args = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(prog="flycam-recorder", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="flycam-recorder", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, help="bag directory to create (must not exist)")
+    parser.add_argument("--progress", default=None, metavar="FILE", help="keep FILE up to date with the progress")
     options = parser.parse_args(remove_ros_args(args)[1:])
-    rclpy.init(args=args)
+    # Our own SIGINT/SIGTERM handling: stop spinning, close the bag, then shut ROS down (rclpy's
+    # handlers would shut the context down first, and the closing log lines could not reach /rosout).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: RecorderNode | None = None
+
+    def request_stop(_signum: int, _frame: Any) -> None:
+        if node is not None:
+            node.stop_requested = True
+        else:
+            raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, request_stop)
     try:
-        node = RecorderNode(options.out)
-        ros_io.spin(node)
+        node = RecorderNode(options.out, progress_file=options.progress)
+        ros_io.spin(node, until=lambda: node is not None and node.stop_requested)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (FlycamError, ValueError) as err:
