@@ -110,7 +110,8 @@ def _wait_for(condition: object, proc: subprocess.Popen[str], what: str) -> None
 
 def test_ctrl_c_during_the_run_marks_the_bag(tmp_path: pathlib.Path, ros_env: dict[str, str]) -> None:
     out = tmp_path / "run"
-    proc = _start(out, [*FAST, "--set=steps=200"], ros_env)
+    # T1, 1000 steps: long enough that the run is still going when the signal comes, even on a fast machine
+    proc = _start(out, [*FAST, "--trajectory=T1", "--set=steps=1000"], ros_env)
     progress = out / "logs" / "progress.json"
 
     def twenty_steps_done() -> bool:
@@ -125,8 +126,8 @@ def test_ctrl_c_during_the_run_marks_the_bag(tmp_path: pathlib.Path, ros_env: di
     assert proc.returncode == 130, stderr
     status = _bag_status(out / "bag")
     assert status is not None
-    match = re.fullmatch(r"stopped at step (\d+) of 200", status)
-    assert match and 20 <= int(match.group(1)) < 200, status
+    match = re.fullmatch(r"stopped at step (\d+) of 1000", status)
+    assert match and 20 <= int(match.group(1)) < 1000, status
     assert f"the bag {out / 'bag'} is marked '{status}'" in stderr
     assert not (out / "summary.json").exists()
     judged = subprocess.run(["bash", "-c", f'source "{REPO_ROOT}/launch_scripts/env.sh" && flycam-judge '
