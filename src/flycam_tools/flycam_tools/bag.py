@@ -10,22 +10,28 @@ text), ``flycam.version`` and, written by the recorder when it closes the bag,
 (Ctrl-C, a failed world): steps 0..k-1 of the K steps of the scenario were recorded.
 
 - :func:`flycam_typestore`: the ROS 2 Jazzy typestore plus every flycam_msgs ``.msg``.
-- :func:`read_run`: a bag -> :class:`RunRecord` (ground truth and detection series as
-  :mod:`flycam_tools.metrics` arrays, message counts, custom data, missing topics).
+- Reading, the one reader every tool uses (judge, replay, open-loop, director, live metrics):
+  :func:`open_bag` (a rosbags Reader in a context), :func:`iter_messages` (decoded or raw, in
+  record order), :func:`iter_raw_messages` (:class:`BagMessage`), :func:`bag_topics`,
+  :func:`bag_metadata`, and :func:`read_run`: a bag -> :class:`RunRecord` (ground truth and
+  detection series as :mod:`flycam_tools.metrics` arrays, message counts, custom data, missing
+  topics). :func:`ground_truth_series` turns WorldState messages into a series (also live).
 - :func:`open_run_writer`: a :class:`RunWriter` context manager for the recorder and test
   fixtures; :func:`write_ground_truth` / :func:`write_detections` write whole series.
 
 Every problem with a bag raises :class:`~flycam_tools.errors.BagError` with a one-line
-message naming the file and the problem.
+message naming the file and the problem. Only what rosbags and its storage raise on broken
+input becomes a BagError, and only around rosbags' own calls: an error in flycam's code stays a
+traceback, not "not a bag".
 """
 
 from __future__ import annotations
 
 import math
 import os
-import re
 import struct
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -38,8 +44,28 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from flycam_agent.common.geometry import FloatArray, matrix_to_quat, quat_to_matrix
+from flycam_agent.common import contract
+from flycam_agent.common.contract import (
+    BAG_SCENARIO_KEY as SCENARIO_KEY,
+)
+from flycam_agent.common.contract import (
+    BAG_STATUS_KEY as RUN_STATUS_KEY,
+)
+from flycam_agent.common.contract import (
+    BAG_VERSION_KEY as VERSION_KEY,
+)
+from flycam_agent.common.contract import (
+    CLOCK_TOPIC,
+    GROUND_TRUTH_TOPIC,
+    NS_PER_S,
+    STEP_ACK_TOPIC,
+    WORLD_FRAME,
+    agent_of_topic,
+    drone_namespace,
+)
+from flycam_agent.common.geometry import FloatArray, matrix_to_quat
 from flycam_tools.errors import BagError, MessageDefinitionError
+from flycam_tools.messages import ground_truth_series, stamp_seconds
 from flycam_tools.metrics import DETECTED, MISSING, DetectionSeries, GroundTruthSeries
 
 __all__ = [
@@ -48,6 +74,7 @@ __all__ = [
     "DETECTION_TYPE",
     "GLOBAL_TOPICS",
     "GROUND_TRUTH_TOPIC",
+    "NS_PER_S",
     "OPTIONAL_AGENT_TOPICS",
     "OPTIONAL_GLOBAL_TOPICS",
     "RUN_COMPLETE",
@@ -56,14 +83,19 @@ __all__ = [
     "STEP_ACK_TOPIC",
     "VERSION_KEY",
     "WORLD_STATE_TYPE",
+    "BagMessage",
     "RunRecord",
     "RunWriter",
     "agent_namespace",
+    "bag_metadata",
+    "bag_topics",
     "detection_message",
     "expected_topics",
     "flycam_msg_dir",
     "flycam_typestore",
     "iter_messages",
+    "iter_raw_messages",
+    "open_bag",
     "open_run_writer",
     "read_run",
     "stamp_message",
@@ -73,61 +105,45 @@ __all__ = [
 ]
 
 MSGS_PACKAGE = "flycam_msgs"
-WORLD_STATE_TYPE = "flycam_msgs/msg/WorldState"
-DETECTION_TYPE = "flycam_msgs/msg/Detection"
-GROUND_TRUTH_TOPIC = "/flycam/ground_truth"
-CLOCK_TOPIC = "/clock"
-STEP_ACK_TOPIC = "/flycam/step_ack"
-DETECTION_SUFFIX = "detection"
-IMAGE_SUFFIX = "camera/image_raw"
-PROJECTION_SUFFIX = "camera/projection"
-SCENARIO_KEY = "flycam.scenario"
-VERSION_KEY = "flycam.version"
-RUN_STATUS_KEY = "flycam.run_status"
+WORLD_STATE_TYPE = contract.GLOBAL_TOPIC_TYPES[GROUND_TRUTH_TOPIC]
+DETECTION_TYPE = contract.AGENT_TOPIC_TYPES[contract.DETECTION]
+DETECTION_SUFFIX = contract.DETECTION
+IMAGE_SUFFIX = contract.IMAGE
+PROJECTION_SUFFIX = contract.PROJECTION
 RUN_COMPLETE = "complete"
-WORLD_FRAME = "world"
 ROSBAG2_VERSION: Literal[9] = 9
-NS_PER_S = 1_000_000_000
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 METADATA_FILE = "metadata.yaml"
 
 GLOBAL_TOPICS: dict[str, str] = {
-    CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
-    GROUND_TRUTH_TOPIC: WORLD_STATE_TYPE,
-    STEP_ACK_TOPIC: "flycam_msgs/msg/StepAck",
+    topic: contract.GLOBAL_TOPIC_TYPES[topic] for topic in (CLOCK_TOPIC, GROUND_TRUTH_TOPIC, STEP_ACK_TOPIC)
 }
-"""Global topics of a run and their types."""
+"""Global topics every run bag holds, and their types."""
 
 AGENT_TOPICS: dict[str, str] = {
-    IMAGE_SUFFIX: "sensor_msgs/msg/Image",
-    "camera/camera_info": "sensor_msgs/msg/CameraInfo",
-    "odom": "nav_msgs/msg/Odometry",
-    "neighbours": "flycam_msgs/msg/NeighbourReadings",
-    "velocity/predicted": "flycam_msgs/msg/VelocityShare",
-    "velocity/consensus": "flycam_msgs/msg/VelocityShare",
-    DETECTION_SUFFIX: DETECTION_TYPE,
-    "goal": "flycam_msgs/msg/Goal",
+    suffix: contract.AGENT_TOPIC_TYPES[suffix]
+    for suffix in (IMAGE_SUFFIX, contract.CAMERA_INFO, contract.ODOM, contract.NEIGHBOURS, contract.PREDICTED,
+                   contract.CONSENSUS, DETECTION_SUFFIX, contract.GOAL)
 }
-"""Per-drone topics, relative to the namespace ``/fc<i>``, and their types."""
+"""Per-drone topics every run bag holds, relative to the namespace ``/fc<i>``, and their types."""
 
 OPTIONAL_GLOBAL_TOPICS: dict[str, str] = {
-    "/flycam/ready": "flycam_msgs/msg/StepAck",
-    "/tf": "tf2_msgs/msg/TFMessage",  # the 3D scene the recorder adds (flycam_tools.scene3d)
-    "/tf_static": "tf2_msgs/msg/TFMessage",
-    "/flycam/markers": "visualization_msgs/msg/MarkerArray",
+    contract.READY_TOPIC: contract.GLOBAL_TOPIC_TYPES[contract.READY_TOPIC],
+    # the 3D scene the recorder adds (flycam_tools.scene3d)
+    **{topic: contract.GLOBAL_TOPIC_TYPES[topic]
+       for topic in (contract.TF_TOPIC, contract.TF_STATIC_TOPIC, contract.MARKERS_TOPIC)},
 }
 OPTIONAL_AGENT_TOPICS: dict[str, str] = {
     PROJECTION_SUFFIX: DETECTION_TYPE,
-    "camera/mounting": "geometry_msgs/msg/TransformStamped",
+    contract.MOUNTING: contract.AGENT_TOPIC_TYPES[contract.MOUNTING],
 }
 """Topics of docs/INTERFACES.md a run may lack: type-checked when present, never reported missing."""
 ALTERNATIVE_SUFFIXES: dict[str, str] = {IMAGE_SUFFIX: PROJECTION_SUFFIX}
 """A drone's images count as present when the simulation's projection mode published projections instead."""
 
-_AGENT_TOPIC_RE = re.compile(r"^/fc(\d+)/(.+)$")
-
-# What rosbags (and the storage underneath) raise on unreadable input. A truncated or
-# foreign file fails deep inside the storage plugins, so the low-level errors are here too.
+# What rosbags (and the storage underneath) raise on unreadable input. A truncated or foreign
+# file fails deep inside the storage plugins, so the low-level errors are here too; they are
+# caught only around rosbags' calls (open_bag, _guarded, _decode), never around flycam's code.
 _READ_ERRORS: tuple[type[BaseException], ...] = (
     ReaderError,
     SerdeError,
@@ -135,9 +151,6 @@ _READ_ERRORS: tuple[type[BaseException], ...] = (
     ValueError,
     KeyError,
     IndexError,
-    TypeError,
-    AttributeError,
-    AssertionError,
     EOFError,
     struct.error,
 )
@@ -145,7 +158,7 @@ _READ_ERRORS: tuple[type[BaseException], ...] = (
 
 def agent_namespace(agent_id: int) -> str:
     """ROS namespace of drone ``agent_id``: ``/fc<i>``."""
-    return f"/fc{int(agent_id)}"
+    return drone_namespace(agent_id)
 
 
 def expected_topics(agent_ids: Iterable[int]) -> dict[str, str]:
@@ -161,15 +174,15 @@ def _expected_type(topic: str) -> str | None:
     """The type a known topic (expected or optional) must have; None for a topic flycam does not define."""
     if topic in GLOBAL_TOPICS or topic in OPTIONAL_GLOBAL_TOPICS:
         return {**GLOBAL_TOPICS, **OPTIONAL_GLOBAL_TOPICS}[topic]
-    match = _AGENT_TOPIC_RE.match(topic)
-    if match is None:
+    parsed = agent_of_topic(topic)
+    if parsed is None:
         return None
-    return {**AGENT_TOPICS, **OPTIONAL_AGENT_TOPICS}.get(match.group(2))
+    return {**AGENT_TOPICS, **OPTIONAL_AGENT_TOPICS}.get(parsed[1])
 
 
 def _is_detection_topic(topic: str) -> bool:
-    match = _AGENT_TOPIC_RE.match(topic)
-    return match is not None and match.group(2) == DETECTION_SUFFIX
+    parsed = agent_of_topic(topic)
+    return parsed is not None and parsed[1] == DETECTION_SUFFIX
 
 
 def _missing_topics(agents: Iterable[int], counts: Mapping[str, int]) -> tuple[str, ...]:
@@ -177,9 +190,9 @@ def _missing_topics(agents: Iterable[int], counts: Mapping[str, int]) -> tuple[s
     for topic in expected_topics(agents):
         if counts.get(topic, 0) > 0:
             continue
-        match = _AGENT_TOPIC_RE.match(topic)
-        alternative = ALTERNATIVE_SUFFIXES.get(match.group(2)) if match else None
-        if match and alternative and counts.get(f"/fc{match.group(1)}/{alternative}", 0) > 0:
+        parsed = agent_of_topic(topic)
+        alternative = ALTERNATIVE_SUFFIXES.get(parsed[1]) if parsed else None
+        if parsed and alternative and counts.get(contract.drone_topic(parsed[0], alternative), 0) > 0:
             continue
         missing.append(topic)
     return tuple(sorted(missing))
@@ -277,7 +290,7 @@ class RunRecord:
 
 
 def _agents_from_topics(topics: Iterable[str]) -> tuple[int, ...]:
-    ids = {int(m.group(1)) for t in topics if (m := _AGENT_TOPIC_RE.match(t)) and m.group(2) in AGENT_TOPICS}
+    ids = {p[0] for t in topics if (p := agent_of_topic(t)) and p[1] in AGENT_TOPICS}
     return tuple(sorted(ids))
 
 
@@ -331,75 +344,11 @@ def _check_schema(bag: Path, connections: Sequence[Connection], typestore: Types
                 )
 
 
-def _time_s(header: Any) -> float:
-    """Header stamp -> seconds (through integer nanoseconds, so k * 40 ms reads back as k * 0.04 s)."""
-    return (int(header.stamp.sec) * NS_PER_S + int(header.stamp.nanosec)) / NS_PER_S
-
-
 def _ground_truth(bag: Path, messages: Sequence[Any]) -> GroundTruthSeries | None:
     if not messages:
         return None
-    by_step: dict[int, Any] = {}
-    for msg in messages:  # one message per step; a repeated step keeps its first message
-        by_step.setdefault(int(msg.step), msg)
-    rows = [by_step[s] for s in sorted(by_step)]
-    first = rows[0]
-    ids = np.asarray(first.agent_ids, dtype=np.int64)
-    n = ids.size
-    k = len(rows)
-    target_position = np.empty((k, 3))
-    target_velocity = np.empty((k, 3))
-    drone_position = np.empty((k, n, 3))
-    drone_orientation = np.empty((k, n, 4))
-    drone_velocity = np.empty((k, n, 3))
-    camera_rotation = np.empty((k, n, 3, 3))
-    time = np.empty(k)
-    for row, msg in enumerate(rows):
-        step = int(msg.step)
-        if not np.array_equal(np.asarray(msg.agent_ids, dtype=np.int64), ids):
-            raise BagError(
-                f"{bag}: {GROUND_TRUTH_TOPIC} agent_ids change at step {step} "
-                f"({list(msg.agent_ids)} after {ids.tolist()})"
-            )
-        lengths = {len(msg.drone_poses), len(msg.drone_velocities), len(msg.camera_orientations)}
-        if lengths != {n}:
-            raise BagError(
-                f"{bag}: {GROUND_TRUTH_TOPIC} step {step}: {n} agent ids but arrays of lengths {sorted(lengths)}"
-            )
-        time[row] = _time_s(msg.header)
-        p, v = msg.target_position, msg.target_velocity
-        target_position[row] = (p.x, p.y, p.z)
-        target_velocity[row] = (v.x, v.y, v.z)
-        for i in range(n):
-            pose = msg.drone_poses[i]
-            q = pose.orientation
-            c = msg.camera_orientations[i]
-            vel = msg.drone_velocities[i]
-            drone_position[row, i] = (pose.position.x, pose.position.y, pose.position.z)
-            drone_orientation[row, i] = (q.x, q.y, q.z, q.w)
-            drone_velocity[row, i] = (vel.x, vel.y, vel.z)
-            try:
-                camera_rotation[row, i] = quat_to_matrix((c.x, c.y, c.z, c.w))
-            except ValueError as err:
-                raise BagError(f"{bag}: {GROUND_TRUTH_TOPIC} step {step} camera {ids[i]}: {err}") from err
-    origins = first.odom_origins
-    odom_origin = np.array([(o.x, o.y, o.z) for o in origins]) if len(origins) == n else None
     try:
-        return GroundTruthSeries(
-            steps=np.array(sorted(by_step), dtype=np.int64),
-            time=time,
-            target_position=target_position,
-            target_velocity=target_velocity,
-            agent_ids=ids,
-            drone_position=drone_position,
-            drone_velocity=drone_velocity,
-            camera_rotation=camera_rotation,
-            focal_px=float(first.focal_length_px),
-            width=int(first.image_width),
-            height=int(first.image_height),
-            drone_orientation=drone_orientation,
-            odom_origin=odom_origin,
-        )
+        return ground_truth_series(messages)
     except ValueError as err:
         raise BagError(f"{bag}: {GROUND_TRUTH_TOPIC}: {err}") from err
 
@@ -408,8 +357,8 @@ def _detections(bag: Path, messages: Sequence[tuple[str, Any]], gt: GroundTruthS
     if not messages:
         return None
     for topic, msg in messages:
-        match = _AGENT_TOPIC_RE.match(topic)
-        if match is None or int(match.group(1)) != int(msg.agent_id):
+        parsed = agent_of_topic(topic)
+        if parsed is None or parsed[0] != int(msg.agent_id):
             raise BagError(f"{bag}: {topic} carries a detection of agent_id {msg.agent_id} (step {msg.step})")
     if gt is not None:
         steps, ids = gt.steps, gt.agent_ids
@@ -435,11 +384,119 @@ def _detections(bag: Path, messages: Sequence[tuple[str, Any]], gt: GroundTruthS
         if int(msg.status) == DETECTED:
             uv[row, col] = (msg.u, msg.v)
         if math.isnan(time[row]):
-            time[row] = _time_s(msg.header)
+            time[row] = stamp_seconds(msg.header)
     try:
         return DetectionSeries(steps=steps, agent_ids=ids, status=status, uv=uv, time=time)
     except ValueError as err:
         raise BagError(f"{bag}: detections: {err}") from err
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One recorded message: topic, type name (``pkg/msg/Name``), record time [ns, sim time], CDR bytes."""
+
+    topic: str
+    msgtype: str
+    timestamp_ns: int
+    data: bytes
+
+
+def _not_a_bag(bag: Path, err: BaseException) -> BagError:
+    return BagError(f"{bag}: not a readable rosbag2 bag: {type(err).__name__}: {err}")
+
+
+@contextmanager
+def open_bag(path: str | os.PathLike[str]) -> Iterator[Reader]:
+    """An open rosbags Reader of a run bag (a rosbag2 directory or a bare .mcap file).
+
+    A missing, foreign, empty, truncated or corrupt bag raises a one-line :class:`BagError`
+    (before anything is yielded). Read the messages with :func:`_guarded` (or the iterators of this
+    module), so that a broken file met while reading raises one too.
+    """
+    bag = Path(path)
+    source = _resolve_bag(bag)
+    try:
+        reader = Reader(source)
+        reader.open()
+    except _READ_ERRORS as err:
+        raise _not_a_bag(bag, err) from err
+    try:
+        yield reader
+    finally:
+        with suppress(*_READ_ERRORS):  # a broken file may fail to close too; the read already reported it
+            reader.close()
+
+
+def _guarded(bag: Path, reader: Reader, connections: Sequence[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
+    """``reader.messages(connections)`` with the storage's read errors turned into BagError (only those)."""
+    if not connections:
+        return
+    iterator = iter(reader.messages(connections=connections))
+    while True:
+        try:
+            conn, timestamp, data = next(iterator)
+        except StopIteration:
+            return
+        except _READ_ERRORS as err:
+            raise _not_a_bag(bag, err) from err
+        yield conn, int(timestamp), bytes(data)
+
+
+def _decode(bag: Path, typestore: Typestore, data: bytes, conn: Connection) -> Any:
+    try:
+        return typestore.deserialize_cdr(data, conn.msgtype)
+    except _READ_ERRORS as err:
+        raise BagError(f"{bag}: cannot decode a {conn.msgtype} message on {conn.topic}: {err}") from err
+
+
+def iter_messages(
+    path: str | os.PathLike[str], *, topics: Iterable[str] | None = None, raw: bool = False
+) -> Iterator[tuple[str, str, int, Any]]:
+    """Yield ``(topic, msgtype, timestamp_ns, message)`` of a bag in record-time order.
+
+    ``message`` is a rosbags message object (``raw=False``) or the CDR bytes. ``topics`` limits
+    the topics read. Raises :class:`~flycam_tools.errors.BagError` on an unreadable bag.
+    """
+    bag = Path(path)
+    typestore = None if raw else flycam_typestore()
+    wanted = None if topics is None else set(topics)
+    with open_bag(bag) as reader:
+        connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        for conn, timestamp, data in _guarded(bag, reader, connections):
+            yield conn.topic, conn.msgtype, timestamp, data if typestore is None else _decode(bag, typestore, data,
+                                                                                                conn)
+
+
+def iter_raw_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+    """The messages of a bag (only ``topics`` when given) in record-time order, as :class:`BagMessage`."""
+    for topic, msgtype, timestamp, data in iter_messages(path, topics=topics, raw=True):
+        yield BagMessage(topic, msgtype, timestamp, data)
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """A topic of a bag: its type name (``pkg/msg/Name``) and how many messages it holds."""
+
+    msgtype: str
+    count: int
+
+
+def bag_topics(path: str | os.PathLike[str]) -> dict[str, TopicInfo]:
+    """Every topic of a bag that holds at least one message."""
+    topics: dict[str, TopicInfo] = {}
+    with open_bag(path) as reader:
+        for conn in reader.connections:
+            old = topics.get(conn.topic)
+            count = int(conn.msgcount) + (old.count if old is not None else 0)
+            if count > 0:
+                topics[conn.topic] = TopicInfo(conn.msgtype, count)
+    return topics
+
+
+def bag_metadata(path: str | os.PathLike[str]) -> dict[str, str]:
+    """The bag's rosbag2 ``custom_data`` (``flycam.scenario``, ``flycam.version``, ``flycam.run_status``)."""
+    with open_bag(path) as reader:
+        return {str(k): str(v) for k, v in dict(reader.storage.metadata.custom or {}).items()}
 
 
 def read_run(path: str | os.PathLike[str]) -> RunRecord:
@@ -450,37 +507,27 @@ def read_run(path: str | os.PathLike[str]) -> RunRecord:
     was recorded with another definition of the flycam message.
     """
     bag = Path(path)
-    source = _resolve_bag(bag)
     typestore = flycam_typestore()
     gt_messages: list[Any] = []
     det_messages: list[tuple[str, Any]] = []
-    try:
-        with Reader(source) as reader:
-            if reader.message_count == 0:
-                raise BagError(f"{bag}: empty bag (no messages)")
-            connections = list(reader.connections)
-            _check_schema(bag, connections, typestore)
-            counts: dict[str, int] = {}
-            types: dict[str, str] = {}
-            for conn in connections:
-                counts[conn.topic] = counts.get(conn.topic, 0) + int(conn.msgcount)
-                types[conn.topic] = conn.msgtype
-            custom = dict(reader.storage.metadata.custom or {})
-            wanted = [c for c in connections if c.topic == GROUND_TRUTH_TOPIC or _is_detection_topic(c.topic)]
-            if wanted:
-                for conn, _timestamp, raw in reader.messages(connections=wanted):
-                    try:
-                        msg = typestore.deserialize_cdr(raw, conn.msgtype)
-                    except _READ_ERRORS as err:
-                        raise BagError(f"{bag}: cannot decode a {conn.msgtype} message on {conn.topic}: {err}") from err
-                    if conn.topic == GROUND_TRUTH_TOPIC:
-                        gt_messages.append(msg)
-                    else:
-                        det_messages.append((conn.topic, msg))
-    except BagError:
-        raise
-    except _READ_ERRORS as err:
-        raise BagError(f"{bag}: not a readable rosbag2 bag: {type(err).__name__}: {err}") from err
+    with open_bag(bag) as reader:
+        if reader.message_count == 0:
+            raise BagError(f"{bag}: empty bag (no messages)")
+        connections = list(reader.connections)
+        _check_schema(bag, connections, typestore)
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        for conn in connections:
+            counts[conn.topic] = counts.get(conn.topic, 0) + int(conn.msgcount)
+            types[conn.topic] = conn.msgtype
+        custom = dict(reader.storage.metadata.custom or {})
+        wanted = [c for c in connections if c.topic == GROUND_TRUTH_TOPIC or _is_detection_topic(c.topic)]
+        for conn, _timestamp, data in _guarded(bag, reader, wanted):
+            msg = _decode(bag, typestore, data, conn)
+            if conn.topic == GROUND_TRUTH_TOPIC:
+                gt_messages.append(msg)
+            else:
+                det_messages.append((conn.topic, msg))
 
     gt = _ground_truth(bag, gt_messages)
     det = _detections(bag, det_messages, gt)
@@ -742,29 +789,3 @@ def write_detections(writer: RunWriter, det: DetectionSeries, *, time_s: Sequenc
                     f"{agent_namespace(int(agent))}/{DETECTION_SUFFIX}",
                     detection_message(writer.typestore, det, row, col, time_s=float(times[row])),
                 )
-
-
-def iter_messages(
-    path: str | os.PathLike[str], *, topics: Iterable[str] | None = None, raw: bool = False
-) -> Iterator[tuple[str, str, int, Any]]:
-    """Yield ``(topic, msgtype, timestamp_ns, message)`` of a bag in file order.
-
-    ``message`` is a rosbags message object (``raw=False``) or the CDR bytes. ``topics`` limits
-    the topics read. Raises :class:`~flycam_tools.errors.BagError` on an unreadable bag.
-    """
-    bag = Path(path)
-    source = _resolve_bag(bag)
-    typestore = flycam_typestore()
-    wanted_topics = None if topics is None else set(topics)
-    try:
-        with Reader(source) as reader:
-            connections = [c for c in reader.connections if wanted_topics is None or c.topic in wanted_topics]
-            if not connections:
-                return
-            for conn, timestamp, data in reader.messages(connections=connections):
-                yield conn.topic, conn.msgtype, int(timestamp), data if raw else typestore.deserialize_cdr(
-                    data, conn.msgtype)
-    except BagError:
-        raise
-    except _READ_ERRORS as err:
-        raise BagError(f"{bag}: not a readable rosbag2 bag: {type(err).__name__}: {err}") from err

@@ -62,15 +62,15 @@ from typing import Any
 import cv2
 import numpy as np
 import yaml
-from rosbags.rosbag2 import Reader, ReaderError
 
+from flycam_agent.common import contract
 from flycam_agent.common.geometry import FloatArray
-from flycam_tools.bag import NS_PER_S, RunRecord, flycam_typestore, read_run
+from flycam_tools.bag import NS_PER_S, RunRecord, iter_messages, read_run
 from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import BagError, FlycamError
 from flycam_tools.frames import TileInfo, UInt8Image, compose_frame, frame_layout, synthetic_view
 from flycam_tools.metrics import DETECTED, DetectionSeries, GroundTruthSeries
-from flycam_tools.outputs import OVERWRITE_OPTION, check_output_dir, staged_output
+from flycam_tools.outputs import OVERWRITE_OPTION, beside_bag, check_output_dir, staged_output
 from flycam_tools.video import H264Writer
 
 __all__ = [
@@ -108,8 +108,7 @@ DEFAULT_TAU_MAX = 150
 DEFAULT_MAX_ANGLE_DEG = 135.0
 MAX_ANGLE_LIMIT_DEG = 180.0
 ANGLE_TOLERANCE = 1e-12  # cos-space slack, so an angle of exactly max_angle_deg counts as within
-IMAGE_TYPE = "sensor_msgs/msg/Image"
-IMAGE_SUFFIX = "/camera/image_raw"
+IMAGE_TYPE = contract.AGENT_TOPIC_TYPES[contract.IMAGE]
 FRAME_LAG_STEPS = 2
 """An image row is complete once an image this many steps later has been read (bags are in time order)."""
 DEFAULT_TARGET_SIZE_M = 1.0
@@ -297,19 +296,8 @@ def read_schedule_csv(path: str | os.PathLike[str]) -> list[Shot]:
 
 
 def default_output_dir(bag: str | os.PathLike[str]) -> Path:
-    """``<BAG>_director`` beside the bag (for a bare ``run.mcap`` file: ``run_director``)."""
-    path = Path(bag)
-    if not path.name:
-        path = path.resolve()
-    name = path.stem if path.is_file() else path.name
-    return path.parent / f"{name}{OUTPUT_SUFFIX}"
-
-
-def _reader_source(path: Path) -> Path:
-    """What rosbags' Reader opens: the bag directory (or a bare .mcap file without metadata)."""
-    if path.is_file() and (path.parent / "metadata.yaml").is_file():
-        return path.parent
-    return path
+    """``<BAG>_director`` beside the bag (:func:`flycam_tools.outputs.beside_bag`)."""
+    return beside_bag(bag, OUTPUT_SUFFIX)
 
 
 def _target_size(record: RunRecord) -> float:
@@ -344,27 +332,22 @@ def _image_rows(record: RunRecord, gt: GroundTruthSeries) -> Iterator[tuple[int,
     Images are matched to rows by their header stamp; the bag is read once, in time order,
     holding only the last :data:`FRAME_LAG_STEPS` rows in memory.
     """
-    col_of = {f"/fc{int(agent)}{IMAGE_SUFFIX}": col for col, agent in enumerate(gt.agent_ids)}
+    col_of = {contract.drone_topic(int(agent), contract.IMAGE): col for col, agent in enumerate(gt.agent_ids)}
     row_of_ns = {round(float(t) * NS_PER_S): row for row, t in enumerate(gt.time)}
     pending: dict[int, dict[int, UInt8Image]] = {}
     next_row = 0
     bag = record.path
-    typestore = flycam_typestore()
-    try:
-        with Reader(_reader_source(bag)) as reader:
-            connections = [c for c in reader.connections if c.topic in col_of and c.msgtype == IMAGE_TYPE]
-            for conn, _timestamp, raw in reader.messages(connections=connections) if connections else ():
-                msg: Any = typestore.deserialize_cdr(raw, IMAGE_TYPE)
-                stamp_ns = int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
-                row = row_of_ns.get(stamp_ns)
-                if row is None or row < next_row:  # no such step, or a late duplicate of a shown one
-                    continue
-                pending.setdefault(row, {}).setdefault(col_of[conn.topic], _image_array(bag, conn.topic, msg))
-                while next_row <= row - FRAME_LAG_STEPS:
-                    yield next_row, pending.pop(next_row, {})
-                    next_row += 1
-    except (ReaderError, OSError, ValueError, KeyError) as err:
-        raise BagError(f"{bag}: cannot read the camera images: {type(err).__name__}: {err}") from err
+    for topic, msgtype, _timestamp, msg in iter_messages(bag, topics=list(col_of)):
+        if msgtype != IMAGE_TYPE:
+            continue
+        stamp_ns = int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
+        row = row_of_ns.get(stamp_ns)
+        if row is None or row < next_row:  # no such step, or a late duplicate of a shown one
+            continue
+        pending.setdefault(row, {}).setdefault(col_of[topic], _image_array(bag, topic, msg))
+        while next_row <= row - FRAME_LAG_STEPS:
+            yield next_row, pending.pop(next_row, {})
+            next_row += 1
     while next_row < gt.n_steps:
         yield next_row, pending.pop(next_row, {})
         next_row += 1

@@ -29,3 +29,7 @@ class BagError(FlycamError):
 
 class MessageDefinitionError(FlycamError):
     """The flycam_msgs ``.msg`` files cannot be found or parsed."""
+
+
+class ReplayError(FlycamError):
+    """A replay cannot go on: unknown topic or type, no subscribers in time, an agent died, ..."""

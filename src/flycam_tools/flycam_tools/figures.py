@@ -57,7 +57,6 @@ RATIO_YLIM = (-0.03, 1.05)
 SMOOTH_STEPS = 25  # moving mean of long ratio series: 1 s at dk = 0.04 s
 SMOOTH_MIN_STEPS = 400  # series longer than this are drawn smoothed (the raw 1/N steps blur into a band)
 N_COLOURS = {6: "tab:blue", 8: "tab:orange", 10: "tab:green", 12: "tab:red"}
-HEADINGS = ("goal", "velocity", "hold")
 HEADING_MARKERS = {"goal": "o", "velocity": "s", "hold": "^"}
 HEADING_COLOURS = {"goal": "tab:blue", "velocity": "tab:orange", "hold": "tab:green"}
 SPEED_COLOURS = {0.0: "cyan", 0.5: "black", 1.0: "green", 2.0: "gold", 3.0: "tab:orange", 4.0: "magenta",
@@ -474,9 +473,10 @@ def beyond_heading(results: Mapping[str, Results], out: pathlib.Path) -> tuple[l
         for heading in proj.values("heading_mode"):
             rows = proj.select(trajectory=traj, heading_mode=heading)
             ns = [g["n_cameras"] for g, _ in rows]
-            ax.plot(ns, [r["view_ratio_mean"] for _, r in rows], "-", marker=HEADING_MARKERS[heading],
+            marker = HEADING_MARKERS.get(heading, "o")  # a new heading mode gets a plain marker
+            ax.plot(ns, [r["view_ratio_mean"] for _, r in rows], "-", marker=marker,
                     label=f"{heading}: mean (projection)")
-            ax.plot(ns, [r["view_ratio_min"] for _, r in rows], ":", marker=HEADING_MARKERS[heading], mfc="none",
+            ax.plot(ns, [r["view_ratio_min"] for _, r in rows], ":", marker=marker, mfc="none",
                     label=f"{heading}: min (projection)")
             for grid, result in rows:
                 row: list[Any] = [traj, heading, grid["n_cameras"], result["view_ratio_mean"],

@@ -53,7 +53,7 @@ from flycam_tools.metrics import (
     summarise,
     target_visible,
 )
-from flycam_tools.outputs import OVERWRITE_OPTION, check_output_dir, staged_output
+from flycam_tools.outputs import OVERWRITE_OPTION, beside_bag, check_output_dir, staged_output
 from flycam_tools.plots import plot_camera_timeline, plot_formation, plot_ratios, plot_speeds, plot_top_view
 
 __all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "MEASURE_EXPLANATIONS", "camera_columns", "default_output_dir", "main",
@@ -83,12 +83,8 @@ MEASURE_EXPLANATIONS: tuple[tuple[str, str], ...] = (
 
 
 def default_output_dir(bag: str | os.PathLike[str]) -> Path:
-    """``<BAG>_judge`` beside the bag (for a bare ``run.mcap`` file: ``run_judge``)."""
-    path = Path(bag)
-    if not path.name:  # "." or "/": name the results after the real directory
-        path = path.resolve()
-    name = path.stem if path.is_file() else path.name
-    return path.parent / f"{name}{OUTPUT_SUFFIX}"
+    """``<BAG>_judge`` beside the bag (:func:`flycam_tools.outputs.beside_bag`)."""
+    return beside_bag(bag, OUTPUT_SUFFIX)
 
 
 def _scenario(record: RunRecord) -> object | None:

@@ -29,6 +29,7 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from flycam_agent.common.contract import VIEW_RATIO_TOPIC
 from flycam_agent.ros import ros_io
 from flycam_msgs.msg import Detection, WorldState
 from flycam_tools.cli import OneLineParser
@@ -37,7 +38,6 @@ from flycam_tools.live_metrics import DEFAULT_LAG_STEPS, LiveJudge, StepRatio, g
 __all__ = ["RATIO_FIELDS", "VIEW_RATIO_TOPIC", "LiveJudgeNode", "main", "ratio_message"]
 
 PROG = "flycam-live-judge"
-VIEW_RATIO_TOPIC = "/flycam/view_ratio"
 RATIO_FIELDS = ("step", "view_ratio", "detection_ratio")
 """The entries of ``Float64MultiArray.data`` on /flycam/view_ratio, in order."""
 CSV_COLUMNS = ("step", "view_ratio", "detection_ratio", "detections")

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from flycam_agent.common.geometry import quat_to_matrix
+from flycam_tools.messages import ground_truth_series
 from flycam_tools.metrics import (
     DETECTED,
     DROPPED,
@@ -49,39 +49,15 @@ __all__ = ["DEFAULT_LAG_STEPS", "LiveJudge", "LiveSummary", "StepRatio", "ground
 
 DEFAULT_LAG_STEPS = 2
 """A step with missing detections is completed when the ground truth this many steps later arrives."""
-NS_PER_S = 1_000_000_000
 
 
 def ground_truth_row(msg: Any) -> GroundTruthSeries:
     """The one-step :class:`GroundTruthSeries` of a flycam_msgs/WorldState message (rclpy or rosbags), with the
-    body attitudes, and the odometry origins when the message has one per drone.
+    body attitudes, and the odometry origins when the message has one per drone (:func:`messages.ground_truth_series`).
 
     Raises ValueError when the arrays have different lengths or a camera quaternion is zero.
     """
-    ids = np.asarray(list(msg.agent_ids), dtype=np.int64)
-    n = ids.size
-    lengths = {len(msg.drone_poses), len(msg.drone_velocities), len(msg.camera_orientations)}
-    if lengths != {n}:
-        raise ValueError(f"WorldState of step {msg.step}: {n} agent ids but arrays of lengths {sorted(lengths)}")
-    stamp = msg.header.stamp
-    p, v = msg.target_position, msg.target_velocity
-    origins = list(msg.odom_origins)
-    return GroundTruthSeries(
-        steps=np.array([int(msg.step)]),
-        time=np.array([(int(stamp.sec) * NS_PER_S + int(stamp.nanosec)) / NS_PER_S]),
-        target_position=np.array([[p.x, p.y, p.z]], dtype=float),
-        target_velocity=np.array([[v.x, v.y, v.z]], dtype=float),
-        agent_ids=ids,
-        drone_position=np.array([[[q.position.x, q.position.y, q.position.z] for q in msg.drone_poses]], dtype=float),
-        drone_velocity=np.array([[[w.x, w.y, w.z] for w in msg.drone_velocities]], dtype=float),
-        camera_rotation=np.array([[quat_to_matrix((c.x, c.y, c.z, c.w)) for c in msg.camera_orientations]]),
-        focal_px=float(msg.focal_length_px),
-        width=int(msg.image_width),
-        height=int(msg.image_height),
-        drone_orientation=np.array([[[q.orientation.x, q.orientation.y, q.orientation.z, q.orientation.w]
-                                     for q in msg.drone_poses]], dtype=float),
-        odom_origin=np.array([[o.x, o.y, o.z] for o in origins], dtype=float) if len(origins) == n else None,
-    )
+    return ground_truth_series([msg])
 
 
 @dataclass(frozen=True)

@@ -57,10 +57,20 @@ from flycam_agent.common.scenario import STABILISED_MOUNTS, Scenario, ScenarioEr
 from flycam_agent.ros import ros_io
 from flycam_agent.ros.ros_io import drone_topic
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare
-from flycam_tools.bag import CLOCK_TOPIC, NS_PER_S, SCENARIO_KEY, RunWriter, flycam_typestore
+from flycam_tools.bag import (
+    CLOCK_TOPIC,
+    NS_PER_S,
+    SCENARIO_KEY,
+    BagMessage,
+    RunWriter,
+    flycam_typestore,
+    iter_raw_messages,
+    open_bag,
+)
 from flycam_tools.compare import Difference, first_difference, format_value
+from flycam_tools.errors import ReplayError
+from flycam_tools.outputs import beside_bag
 from flycam_tools.recorder import stamp_ns_of_cdr
-from flycam_tools.replay import BagMessage, ReplayError, bag_reader, iter_bag_messages
 
 __all__ = [
     "AGENT_OUTPUTS",
@@ -94,12 +104,8 @@ LOG_TAIL_CHARS = 400
 
 
 def default_output_dir(bag: str | os.PathLike[str]) -> Path:
-    """``<BAG>_openloop`` beside the bag."""
-    path = Path(bag)
-    if not path.name:
-        path = path.resolve()
-    name = path.stem if path.is_file() else path.name
-    return path.parent / f"{name}{OUTPUT_SUFFIX}"
+    """``<BAG>_openloop`` beside the bag (:func:`flycam_tools.outputs.beside_bag`)."""
+    return beside_bag(bag, OUTPUT_SUFFIX)
 
 
 @dataclass(frozen=True)
@@ -185,7 +191,7 @@ class OpenLoopResult:
 def _bag_metadata(bag: Path) -> tuple[dict[str, str], dict[str, str], dict[int, BagMessage]]:
     """(custom data, topic -> type, mounting message per drone id) of a bag."""
     mountings: dict[int, BagMessage] = {}
-    with bag_reader(bag) as reader:
+    with open_bag(bag) as reader:
         custom = {str(k): str(v) for k, v in dict(reader.storage.metadata.custom or {}).items()}
         types = {c.topic: c.msgtype for c in reader.connections if int(c.msgcount) > 0}
         wanted = [c for c in reader.connections if c.topic.endswith(f"/{ros_io.MOUNTING}")]
@@ -474,7 +480,7 @@ def open_loop(node: Node, bag: str | os.PathLike[str], options: OpenLoopOptions)
                     first = difference
             steps += 1
 
-        for message in iter_bag_messages(path, wanted):
+        for message in iter_raw_messages(path, wanted):
             step = round(message.timestamp_ns / loop.period_ns)
             if current is None:
                 current = step

@@ -25,10 +25,25 @@ from types import FrameType
 
 from flycam_tools.errors import FlycamError
 
-__all__ = ["OVERWRITE_OPTION", "check_output_dir", "staged_output"]
+__all__ = [
+    "OVERWRITE_OPTION",
+    "beside_bag",
+    "check_output_dir",
+    "staged_output",
+]
 
 OVERWRITE_OPTION = "--overwrite"
 STAGING_PREFIX = ".partial-"
+
+
+def beside_bag(bag: str | os.PathLike[str], suffix: str) -> Path:
+    """The default output folder of a tool: ``<BAG><suffix>`` beside the bag (for a bare ``run.mcap``
+    file: ``run<suffix>``; for "." or "/", named after the real directory)."""
+    path = Path(bag)
+    if not path.name:
+        path = path.resolve()
+    name = path.stem if path.is_file() else path.name
+    return path.parent / f"{name}{suffix}"
 
 
 def check_output_dir(path: str | os.PathLike[str], *, overwrite: bool, typed: bool = True) -> None:

@@ -54,6 +54,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 import flycam_tools
+from flycam_agent.common import contract
 from flycam_agent.common.scenario import STABILISED_MOUNTS, Scenario, scenario_to_yaml
 from flycam_agent.ros import ros_io
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare, WorldState
@@ -104,7 +105,7 @@ def _msgtype(cls: type) -> str:
 
 def run_topics(scenario: Scenario) -> list[RecordedTopic]:
     """Every topic of a run, in the fixed order in which a step's messages are written."""
-    topics = [RecordedTopic("/clock", Clock, _msgtype(Clock)),
+    topics = [RecordedTopic(contract.CLOCK_TOPIC, Clock, _msgtype(Clock)),
               RecordedTopic(ros_io.GROUND_TRUTH_TOPIC, WorldState, _msgtype(WorldState))]
     camera = (ros_io.IMAGE, Image) if scenario.camera_mode == "rendered" else (ros_io.PROJECTION, Detection)
     stabilised = scenario.camera_mount in STABILISED_MOUNTS
@@ -136,7 +137,7 @@ class RecorderNode(Node):
     """Records a run; acknowledges each complete step on /flycam/step_ack."""
 
     def __init__(self, output: str, *, progress_file: str | None = None) -> None:
-        super().__init__("recorder")
+        super().__init__(contract.RECORDER_NODE)
         self.scenario = ros_io.declare_scenario(self)
         self.total_steps = self.scenario.steps or load_trajectory(self.scenario.trajectory).steps
         self.progress_file = progress_file
@@ -185,7 +186,7 @@ class RecorderNode(Node):
             return
         if any(self.count_publishers(t.name) < 1 for t in self.per_step):
             return
-        self.pub_ready.publish(StepAck(node="recorder", step=0, message_count=0))
+        self.pub_ready.publish(StepAck(node=contract.RECORDER_NODE, step=0, message_count=0))
         self.ready_sent = True
         self.ready_timer.cancel()
         self.get_logger().info("all topics matched: ready")
@@ -254,7 +255,7 @@ class RecorderNode(Node):
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
         if len(bucket) >= self._expected():
             ack = StepAck(header=Header(stamp=Time(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)),
-                          node="recorder", step=step, message_count=len(bucket))
+                          node=contract.RECORDER_NODE, step=step, message_count=len(bucket))
             self.pub_ack.publish(ack)
             self.writer.write_raw(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck), serialize_message(ack), timestamp_ns=stamp)
             self.acks_sent += 1

@@ -48,8 +48,7 @@ import importlib
 import math
 import sys
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -62,31 +61,27 @@ from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
-from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 
+from flycam_agent.common import contract
 from flycam_agent.ros import ros_io
 
 # The bag module's path checks and its list of errors of broken bags, so that replay reports a
 # bad bag in the same words as the judge (flycam_tools.bag has no public reader of raw messages).
-from flycam_tools.bag import _READ_ERRORS, CLOCK_TOPIC, NS_PER_S, _resolve_bag
+from flycam_tools.bag import CLOCK_TOPIC, NS_PER_S, bag_topics, iter_raw_messages
 from flycam_tools.cli import OneLineParser
-from flycam_tools.errors import BagError, FlycamError
+from flycam_tools.errors import FlycamError, ReplayError
+from flycam_tools.openloop import OpenLoopOptions, default_output_dir, open_loop
 
 __all__ = [
     "EXIT_DIFFERENT",
     "EXIT_ERROR",
     "EXIT_INTERRUPTED",
     "EXIT_OK",
-    "BagMessage",
     "PlayOptions",
     "PlayResult",
     "ReplayError",
-    "TopicInfo",
-    "bag_reader",
-    "bag_topics",
     "is_latched",
-    "iter_bag_messages",
     "main",
     "message_class",
     "play",
@@ -103,65 +98,7 @@ DEFAULT_ACK_TIMEOUT_S = 30.0
 DEFAULT_WAIT_TIMEOUT_S = 60.0
 RATE_MODE_DEPTH = 1000
 WAIT_POLL_S = 0.01
-LATCHED_SUFFIXES = (f"/{ros_io.MOUNTING}", ros_io.READY_TOPIC, "/tf_static")
-
-
-class ReplayError(FlycamError):
-    """The replay cannot go on: unknown topic or type, no subscribers in time, an agent died, ..."""
-
-
-@dataclass(frozen=True)
-class BagMessage:
-    """One recorded message: topic, type name (``pkg/msg/Name``), record time [ns, sim time], CDR bytes."""
-
-    topic: str
-    msgtype: str
-    timestamp_ns: int
-    data: bytes
-
-
-@contextmanager
-def bag_reader(bag: str | Path) -> Iterator[Reader]:
-    """An open rosbags Reader of a run bag; every problem with the bag becomes a one-line BagError."""
-    path = Path(bag)
-    try:
-        with Reader(_resolve_bag(path)) as reader:
-            yield reader
-    except BagError:
-        raise
-    except _READ_ERRORS as err:
-        raise BagError(f"{path}: not a readable rosbag2 bag: {type(err).__name__}: {err}") from err
-
-
-@dataclass(frozen=True)
-class TopicInfo:
-    """A topic of a bag: its type name (``pkg/msg/Name``) and how many messages it holds."""
-
-    msgtype: str
-    count: int
-
-
-def bag_topics(bag: str | Path) -> dict[str, TopicInfo]:
-    """Every topic of ``bag`` that holds at least one message."""
-    topics: dict[str, TopicInfo] = {}
-    with bag_reader(bag) as reader:
-        for conn in reader.connections:
-            old = topics.get(conn.topic)
-            count = int(conn.msgcount) + (old.count if old is not None else 0)
-            if count > 0:
-                topics[conn.topic] = TopicInfo(conn.msgtype, count)
-    return topics
-
-
-def iter_bag_messages(bag: str | Path, topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
-    """The messages of ``bag`` (only ``topics`` when given) in record-time order, raw (CDR bytes)."""
-    wanted = None if topics is None else set(topics)
-    with bag_reader(bag) as reader:
-        connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
-        if not connections:
-            return
-        for conn, timestamp, data in reader.messages(connections=connections):
-            yield BagMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data))
+LATCHED_SUFFIXES = (f"/{ros_io.MOUNTING}", ros_io.READY_TOPIC, contract.TF_STATIC_TOPIC)
 
 
 def message_class(msgtype: str) -> type:
@@ -318,7 +255,7 @@ def play(node: Node, bag: str | Path, options: PlayOptions) -> PlayResult:
     start_wall = time.monotonic()
     first_ns: int | None = None
     last_ns: int | None = None
-    for message in iter_bag_messages(bag, list(topics)):
+    for message in iter_raw_messages(bag, list(topics)):
         if first_ns is None:
             first_ns = message.timestamp_ns
         if options.rate is not None:
@@ -408,8 +345,6 @@ def _run_playback(node: Node, args: argparse.Namespace) -> int:
 
 
 def _run_open_loop(node: Node, args: argparse.Namespace) -> int:
-    from flycam_tools.openloop import OpenLoopOptions, default_output_dir, open_loop
-
     options = OpenLoopOptions(
         assignments=tuple(args.assignments),
         out_dir=args.out if args.out is not None else default_output_dir(args.bag),

@@ -30,6 +30,15 @@ from typing import Any
 import numpy as np
 from rosbags.typesys.store import Typestore
 
+from flycam_agent.common.contract import (
+    GLOBAL_TOPIC_TYPES,
+    MARKERS_TOPIC,
+    NS_PER_S,
+    TARGET_FRAME,
+    TF_STATIC_TOPIC,
+    TF_TOPIC,
+    WORLD_FRAME,
+)
 from flycam_agent.common.geometry import FloatArray
 from flycam_tools.footprints import GROUND_Z_M, footprint, ground_hit
 from flycam_tools.metrics import GroundTruthSeries
@@ -51,14 +60,8 @@ __all__ = [
     "transform",
 ]
 
-TF_TOPIC = "/tf"
-TF_STATIC_TOPIC = "/tf_static"
-MARKERS_TOPIC = "/flycam/markers"
-TF_TYPE = "tf2_msgs/msg/TFMessage"
-MARKER_TYPE = "visualization_msgs/msg/MarkerArray"
-WORLD_FRAME = "world"
-TARGET_FRAME = "target"
-NS_PER_S = 1_000_000_000
+TF_TYPE = GLOBAL_TOPIC_TYPES[TF_TOPIC]
+MARKER_TYPE = GLOBAL_TOPIC_TYPES[MARKERS_TOPIC]
 
 # visualization_msgs/Marker constants
 CUBE, LINE_STRIP, LINE_LIST, TEXT_VIEW_FACING = 1, 4, 5, 9

@@ -35,6 +35,7 @@ __all__ = [
     "HEADING_MODES",
     "IMAGE",
     "LOST_STRATEGIES",
+    "MARKERS_TOPIC",
     "MIN_RING_SIZE",
     "MISSING_DETECTION",
     "MOUNTING",
@@ -48,6 +49,10 @@ __all__ = [
     "STABILISED_MOUNTS",
     "STEP_ACK_TOPIC",
     "TAKEOFF_YAWS",
+    "TARGET_FRAME",
+    "TF_STATIC_TOPIC",
+    "TF_TOPIC",
+    "VIEW_RATIO_TOPIC",
     "WORLD_BACKENDS",
     "WORLD_FRAME",
     "WORLD_NODE",
@@ -135,6 +140,14 @@ CLOCK_TOPIC = "/clock"
 GROUND_TRUTH_TOPIC = "/flycam/ground_truth"
 STEP_ACK_TOPIC = "/flycam/step_ack"
 READY_TOPIC = "/flycam/ready"
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+MARKERS_TOPIC = "/flycam/markers"
+"""The 3D scene the recorder adds to a bag (never on DDS): TF tree and markers."""
+VIEW_RATIO_TOPIC = "/flycam/view_ratio"
+"""The live judge's per-step measures."""
+TARGET_FRAME = "target"
+"""TF frame of the target (ground truth, in the bag's 3D scene)."""
 
 # Per-drone topic suffixes, relative to the drone's namespace /fc<i>.
 IMAGE = "camera/image_raw"
@@ -158,6 +171,10 @@ GLOBAL_TOPIC_TYPES: dict[str, str] = {
     GROUND_TRUTH_TOPIC: "flycam_msgs/msg/WorldState",
     STEP_ACK_TOPIC: "flycam_msgs/msg/StepAck",
     READY_TOPIC: "flycam_msgs/msg/StepAck",
+    TF_TOPIC: "tf2_msgs/msg/TFMessage",
+    TF_STATIC_TOPIC: "tf2_msgs/msg/TFMessage",
+    MARKERS_TOPIC: "visualization_msgs/msg/MarkerArray",
+    VIEW_RATIO_TOPIC: "std_msgs/msg/Float64MultiArray",
 }
 """Global topics -> message type (rosbags / rosidl name)."""
 AGENT_TOPIC_TYPES: dict[str, str] = {
@@ -178,7 +195,7 @@ BAG_SCENARIO_KEY = "flycam.scenario"
 """rosbag2 custom metadata: the resolved scenario YAML of the run."""
 BAG_VERSION_KEY = "flycam.version"
 """rosbag2 custom metadata: the flycam version that recorded the bag."""
-BAG_STATUS_KEY = "flycam.status"
+BAG_STATUS_KEY = "flycam.run_status"
 """rosbag2 custom metadata: whether the run was complete or stopped early."""
 
 WORLD_FRAME = "world"
