@@ -25,7 +25,7 @@ from flycam_agent.core.extensions import (
 )
 from flycam_agent.core.formation import ring_neighbours
 from flycam_agent.core.noise import DetectionStatus
-from flycam_tools import figures
+from flycam_tools import figures, metrics
 from flycam_tools.sweep import cache_key, load_sweep, sweep_file
 
 SHORT_STEPS = 40
@@ -166,12 +166,12 @@ def test_moving_mean_is_exact_inside_and_shorter_at_the_ends() -> None:
 
 def test_lost_recovery_counts_steps_after_the_blackout() -> None:
     ratio = [1.0] * 10 + [0.5] * 8 + [1.0] * 40  # drops during the blackout 10..14, back at step 18
-    rec = figures.lost_recovery(ratio, start=10, steps=5)
+    rec = metrics.lost_recovery(ratio, start=10, steps=5)
     assert rec == {"before": 1.0, "min_after": 0.5, "recovery_steps": 3}
-    assert figures.lost_recovery([1.0] * 50, start=10, steps=5)["recovery_steps"] == 0
-    assert figures.lost_recovery([1.0] * 10 + [0.0] * 20, start=10, steps=5)["recovery_steps"] is None
+    assert metrics.lost_recovery([1.0] * 50, start=10, steps=5)["recovery_steps"] == 0
+    assert metrics.lost_recovery([1.0] * 10 + [0.0] * 20, start=10, steps=5)["recovery_steps"] is None
     with pytest.raises(ValueError, match="outside the run"):
-        figures.lost_recovery([1.0] * 10, start=8, steps=5)
+        metrics.lost_recovery([1.0] * 10, start=8, steps=5)
 
 
 # ----------------------------------------------------------------------------- agent options

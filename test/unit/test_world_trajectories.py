@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from flycam_tools.trajectories import main, plot_trajectories
 from flycam_world.core.trajectories import (
     CONTROL_PERIOD_S,
     KNOWN_TRAJECTORIES,
@@ -17,8 +18,6 @@ from flycam_world.core.trajectories import (
     build_trajectory,
     heading_deviation_deg,
     load_trajectory,
-    main,
-    plot_trajectories,
     trajectory_path,
     write_trajectory_csv,
 )

@@ -35,7 +35,7 @@ import flycam_tools
 from flycam_agent.common.scenario import Scenario
 from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
-from flycam_tools.metrics import turn_response, turn_steps
+from flycam_tools.metrics import lost_recovery, turn_response, turn_steps
 from flycam_tools.sweep import DEFAULT_CACHE, Sweep, cache_key, load_sweep, run_sweep, sweep_file
 from flycam_world.core.trajectories import load_trajectory
 
@@ -43,7 +43,6 @@ __all__ = [
     "FIGURES",
     "ResultIndex",
     "Results",
-    "lost_recovery",
     "main",
     "make_figures",
     "moving_mean",
@@ -177,39 +176,6 @@ def moving_mean(values: Sequence[float], window: int) -> np.ndarray:
     total = np.convolve(x, kernel, mode="same")
     count = np.convolve(np.ones_like(x), kernel, mode="same")
     return np.asarray(total / count)
-
-
-def lost_recovery(ratio: Sequence[float], *, start: int, steps: int) -> dict[str, float | int | None]:
-    """Recovery from a forced loss of detections over steps ``start .. start + steps - 1``.
-
-    Args:
-        ratio: view ratio per step (index = step, from 0).
-        start: first blacked-out step.
-        steps: blackout length [steps], >= 1.
-
-    Returns:
-        ``before``: ratio at ``start - 1`` (1.0 if start is 0); ``min_after``: lowest ratio from
-        ``start`` to the end; ``recovery_steps``: steps after the blackout's end until the ratio is back
-        at ``before`` and stays there for ``SMOOTH_STEPS`` steps (0 if it never dropped below; None if
-        it never recovers within the run).
-    """
-    if steps < 1:
-        raise ValueError(f"blackout steps must be >= 1, got {steps}")
-    r = np.asarray(ratio, dtype=float)
-    end = start + steps
-    if not 0 <= start < end <= r.size:
-        raise ValueError(f"blackout {start}..{end - 1} is outside the run of {r.size} steps")
-    before = float(r[start - 1]) if start > 0 else FULL_RATIO
-    after = r[start:]
-    recovered: int | None = None
-    if np.all(after >= before):
-        recovered = 0
-    else:
-        for k in range(end, r.size):
-            if np.all(r[k: k + SMOOTH_STEPS] >= before) and k + SMOOTH_STEPS <= r.size:
-                recovered = k - end
-                break
-    return {"before": before, "min_after": float(after.min()), "recovery_steps": recovered}
 
 
 def _figure(rows: int, cols: int) -> tuple[Figure, np.ndarray]:

@@ -50,6 +50,7 @@ from flycam_tools.metrics import (
     SERIES_COLUMNS,
     SUMMARY_KEYS,
     formation_speed,
+    neighbour_pairs,
     summarise,
     target_visible,
 )
@@ -95,6 +96,16 @@ def _scenario(record: RunRecord) -> object | None:
         return yaml.safe_load(text)
     except yaml.YAMLError:
         return text  # keep what the recorder stored, even if it is not valid YAML
+
+
+def _scenario_neighbours(record: RunRecord) -> int:
+    """The run's ``neighbours`` (SPEC 4 graph) from the bag's scenario; 2 (the paper's ring) when unknown."""
+    document = _scenario(record)
+    try:
+        value = document["/**"]["ros__parameters"]["neighbours"]  # type: ignore[index]
+    except (KeyError, TypeError):
+        return 2
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 2 and value % 2 == 0 else 2
 
 
 def _cell(value: float | int | None) -> str:
@@ -211,7 +222,8 @@ def run(bag_dir: str | os.PathLike[str], output_dir: str | os.PathLike[str], *, 
     if record.ground_truth is None and record.detections is None:
         raise BagError(f"{record.path}: no {GROUND_TRUTH_TOPIC} and no detection messages: nothing to judge")
     try:
-        summary = summarise(record.ground_truth, record.detections)
+        pairs = neighbour_pairs(len(record.agent_ids), _scenario_neighbours(record))
+        summary = summarise(record.ground_truth, record.detections, neighbour_pairs=pairs)
     except ValueError as err:
         raise BagError(f"{record.path}: cannot measure the run: {err}") from err
     series = summary.pop("series")

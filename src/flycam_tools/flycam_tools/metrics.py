@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from flycam_agent.common.contract import MISSING_DETECTION, DetectionStatus
 from flycam_agent.common.geometry import FloatArray, in_image, project_points
 
 __all__ = [
@@ -51,6 +52,8 @@ __all__ = [
     "first_step_below",
     "formation_error",
     "formation_speed",
+    "lost_recovery",
+    "neighbour_pairs",
     "ring_pairs",
     "summarise",
     "target_visible",
@@ -61,12 +64,12 @@ __all__ = [
 
 IntArray = NDArray[np.int64]
 
-# Detection status codes, as in flycam_msgs/msg/Detection.
-DETECTED = 0
-NOT_VISIBLE = 1
-DROPPED = 2
-# Not a message value: no Detection message of this camera arrived for this step.
-MISSING = 255
+# Detection status codes of flycam_msgs/msg/Detection (the contract), and MISSING: no Detection
+# message of this camera arrived for this step (not a message value).
+DETECTED = int(DetectionStatus.DETECTED)
+NOT_VISIBLE = int(DetectionStatus.NOT_VISIBLE)
+DROPPED = int(DetectionStatus.DROPPED)
+MISSING = MISSING_DETECTION
 
 FULL_RATIO = 1.0
 XY = slice(0, 2)  # horizontal components of an ENU vector
@@ -308,6 +311,25 @@ def ring_pairs(n_agents: int) -> list[tuple[int, int]]:
     return [(i, (i + 1) % n_agents) for i in range(n_agents)]
 
 
+def neighbour_pairs(n_agents: int, neighbours: int = 2) -> list[tuple[int, int]]:
+    """The pairs of the formation graph D (SPEC 4, ``neighbours`` nearest on the ring), 0-based, each once.
+
+    ``neighbours`` = 2 gives :func:`ring_pairs` (in its order); k > 2 appends the pairs (i, i + d mod N)
+    for d = 2 .. k/2, so the formation error covers every pair an agent keeps its distance to.
+    """
+    if isinstance(neighbours, bool) or not isinstance(neighbours, int) or neighbours < 2 or neighbours % 2:
+        raise ValueError(f"neighbours must be an even integer >= 2, got {neighbours!r}")
+    pairs = ring_pairs(n_agents)
+    seen = {frozenset(p) for p in pairs}
+    for offset in range(2, neighbours // 2 + 1):
+        for i in range(n_agents):
+            pair = (i, (i + offset) % n_agents)
+            if pair[0] != pair[1] and frozenset(pair) not in seen:
+                seen.add(frozenset(pair))
+                pairs.append(pair)
+    return pairs
+
+
 def _pair_indices(gt: GroundTruthSeries, neighbour_pairs: Sequence[tuple[int, int]] | None) -> IntArray:
     pairs = ring_pairs(gt.n_agents) if neighbour_pairs is None else list(neighbour_pairs)
     arr = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
@@ -351,6 +373,43 @@ def first_step_below(steps: IntArray, ratio: FloatArray, threshold: float = FULL
     """First step number whose ratio is below ``threshold``, or None if there is none."""
     below = np.flatnonzero(np.asarray(ratio) < threshold)
     return int(np.asarray(steps)[below[0]]) if below.size else None
+
+
+RECOVERY_HOLD_STEPS = 25
+"""A ratio counts as recovered once it stays back for this many steps (1 s at dk = 0.04 s)."""
+
+
+def lost_recovery(ratio: Sequence[float], *, start: int, steps: int) -> dict[str, float | int | None]:
+    """Recovery from a forced loss of detections over steps ``start .. start + steps - 1``.
+
+    Args:
+        ratio: view ratio per step (index = step, from 0).
+        start: first blacked-out step.
+        steps: blackout length [steps], >= 1.
+
+    Returns:
+        ``before``: ratio at ``start - 1`` (1.0 if start is 0); ``min_after``: lowest ratio from
+        ``start`` to the end; ``recovery_steps``: steps after the blackout's end until the ratio is back
+        at ``before`` and stays there for ``RECOVERY_HOLD_STEPS`` steps (0 if it never dropped below; None if
+        it never recovers within the run).
+    """
+    if steps < 1:
+        raise ValueError(f"blackout steps must be >= 1, got {steps}")
+    r = np.asarray(ratio, dtype=float)
+    end = start + steps
+    if not 0 <= start < end <= r.size:
+        raise ValueError(f"blackout {start}..{end - 1} is outside the run of {r.size} steps")
+    before = float(r[start - 1]) if start > 0 else FULL_RATIO
+    after = r[start:]
+    recovered: int | None = None
+    if np.all(after >= before):
+        recovered = 0
+    else:
+        for k in range(end, r.size):
+            if np.all(r[k: k + RECOVERY_HOLD_STEPS] >= before) and k + RECOVERY_HOLD_STEPS <= r.size:
+                recovered = k - end
+                break
+    return {"before": before, "min_after": float(after.min()), "recovery_steps": recovered}
 
 
 TURN_RATE_MIN_DEG_S = 5.0

@@ -27,7 +27,7 @@ import numpy as np
 from flycam_agent.common.scenario import Scenario, ScenarioError, scenario_to_yaml
 from flycam_tools.cli import OneLineParser, add_scenario_arguments, scenario_from_args
 from flycam_tools.errors import FlycamError
-from flycam_tools.metrics import summarise
+from flycam_tools.metrics import neighbour_pairs, summarise
 from flycam_tools.outputs import OVERWRITE_OPTION, check_output_dir, staged_output
 from flycam_tools.reference import RunArrays, run_reference
 
@@ -39,7 +39,8 @@ OWNED_FILES = ("scenario.yaml", "run.npz", "summary.json")
 
 def summary_of(arrays: RunArrays, scenario: Scenario) -> dict[str, Any]:
     """summary.json content: the judge's summary keys, plus the resolved scenario."""
-    summary = summarise(arrays.ground_truth_series(), arrays.detection_series())
+    summary = summarise(arrays.ground_truth_series(), arrays.detection_series(),
+                        neighbour_pairs=neighbour_pairs(scenario.n_cameras, scenario.neighbours))
     summary.pop("series")
     summary["scenario"] = scenario.as_dict()
     return summary

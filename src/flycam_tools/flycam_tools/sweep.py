@@ -40,7 +40,7 @@ import flycam_tools
 from flycam_agent.common.scenario import Scenario, ScenarioError, from_mapping, load_scenario
 from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
-from flycam_tools.metrics import SUMMARY_KEYS, summarise
+from flycam_tools.metrics import SUMMARY_KEYS, neighbour_pairs, summarise
 from flycam_tools.reference import run_reference
 
 __all__ = ["Sweep", "SweepError", "cache_key", "load_sweep", "main", "run_sweep", "sweep_file"]
@@ -117,7 +117,8 @@ def _run_one(scenario_values: dict[str, Any], target: str) -> str:
     """Worker: run one scenario with the reference loop and store its result (atomically)."""
     scenario = from_mapping(scenario_values, source="sweep")
     arrays = run_reference(scenario)
-    summary = summarise(arrays.ground_truth_series(), arrays.detection_series())
+    summary = summarise(arrays.ground_truth_series(), arrays.detection_series(),
+                        neighbour_pairs=neighbour_pairs(scenario.n_cameras, scenario.neighbours))
     summary["scenario"] = scenario.as_dict()
     summary["version"] = flycam_tools.__version__
     path = pathlib.Path(target)
