@@ -16,7 +16,8 @@ import re
 
 import pytest
 
-from flycam_agent.common.scenario import STABILISED_MOUNTS, load_scenario
+from flycam_agent.common.contract import STABILISED_MOUNTS
+from flycam_agent.common.scenario import load_scenario
 from flycam_tools.bag import CLOCK_TOPIC, expected_topics, iter_messages
 
 from .runs import run_formation

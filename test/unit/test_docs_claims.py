@@ -5,7 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from flycam_agent.common.scenario import CAMERA_MOUNTS, Scenario
+from flycam_agent.common.contract import CAMERA_MOUNTS
+from flycam_agent.common.scenario import Scenario
 from flycam_agent.ros import ros_io
 from flycam_tools.recorder import run_topics
 from flycam_tools.replay import LATCHED_SUFFIXES, is_latched

@@ -12,8 +12,9 @@ import pytest
 
 import flycam_tools
 from flycam_agent.common.geometry import look_at_optical
-from flycam_agent.common.scenario import Scenario, agent_config
+from flycam_agent.common.scenario import Scenario
 from flycam_agent.core.agent import AgentConfig, FlyingCamera
+from flycam_agent.core.config import agent_config
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.core.extensions import (
     CENTRE_GAIN_M,

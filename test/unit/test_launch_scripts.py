@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import pty
+import re
 import subprocess
 import time
 from pathlib import Path
@@ -92,8 +93,11 @@ def test_setup_stage_in_a_log_is_plain_lines(tmp_path: Path) -> None:
     lines = out.splitlines()
     assert "\r" not in out
     assert lines[0] == "flycam setup: testing ..."
-    assert any(line.startswith("flycam setup: testing: 1 s, step one") for line in lines)
-    assert any(line.startswith("flycam setup: testing: 2 s, step two") for line in lines)
+    # bash's SECONDS ticks on whole seconds from the shell's start, so which tick shows which line
+    # depends on the phase; every tick shows the log's last line, and the lines come in order
+    shown = [line.rsplit(", ", 1)[-1] for line in lines if re.match(r"flycam setup: testing: \d+ s, ", line)]
+    assert "step one" in shown and "step two" in shown, lines
+    assert shown.index("step one") < len(shown) - 1 - shown[::-1].index("step two")
     assert lines[-2].startswith("flycam setup: testing: done in ") and lines[-1] == "status 0"
     assert (tmp_path / "stage.log").read_text() == "step one\nstep two\n"
     failed = subprocess.run(["bash", "-c", _stage("echo broken; exit 3", tmp_path)], capture_output=True, text=True,

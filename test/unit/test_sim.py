@@ -50,7 +50,7 @@ def test_summary_keys_and_arrays(tmp_path: pathlib.Path) -> None:
     [
         (["--trajectory", "XX"], "unknown trajectory 'XX'"),
         (["--n", "2"], "n_cameras=2 must be >= 3"),
-        (["--set", "alpha=-1"], "alpha must be >= 0"),
+        (["--set", "alpha=-1"], "alpha=-1.0 must be >= 0"),
         (["--set", "steps=999999"], "exceeds the 200 steps"),
         (["--scenario", "/no/such.yaml"], "cannot read scenario file"),
     ],

@@ -292,9 +292,9 @@ def test_world_config_of_a_scenario() -> None:
 @pytest.mark.parametrize(
     ("changes", "match"),
     [
-        ({"n_cameras": 2}, "n_cameras must be an integer >= 3"),
+        ({"n_cameras": 2}, "n_cameras must be >= 3"),
         ({"n_cameras": True}, "n_cameras must be an integer"),
-        ({"formation_radius": -1.0}, "formation_radius must be a positive"),
+        ({"formation_radius": -1.0}, r"formation_radius must be > 0 \[m\]"),
         ({"camera_mode": "stereo"}, "camera_mode must be one of"),
         ({"neighbours": 3}, "neighbours must be even"),
         ({"takeoff_yaw": "north"}, "takeoff_yaw must be one of"),

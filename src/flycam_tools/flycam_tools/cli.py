@@ -23,15 +23,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from flycam_agent.common.scenario import (
-    CAMERA_MODES,
-    CAMERA_MOUNTS,
-    HEADING_MODES,
-    Scenario,
-    ScenarioError,
-    load_scenario,
-    scenario_to_yaml,
-)
+from flycam_agent.common.contract import CAMERA_MODES, CAMERA_MOUNTS, HEADING_MODES
+from flycam_agent.common.scenario import Scenario, ScenarioError, load_scenario, scenario_to_yaml
 from flycam_world.core.trajectories import load_trajectory
 
 __all__ = ["OPTION_OF_FIELD", "OneLineParser", "add_scenario_arguments", "check_world", "main", "scenario_from_args"]

@@ -53,7 +53,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
 
 import flycam_tools
-from flycam_agent.common.scenario import STABILISED_MOUNTS, Scenario, ScenarioError, load_scenario, scenario_to_yaml
+from flycam_agent.common.contract import STABILISED_MOUNTS
+from flycam_agent.common.scenario import Scenario, ScenarioError, load_scenario, scenario_to_yaml
 from flycam_agent.ros import ros_io
 from flycam_agent.ros.ros_io import drone_topic
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare

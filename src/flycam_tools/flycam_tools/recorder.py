@@ -55,7 +55,8 @@ from std_msgs.msg import Header
 
 import flycam_tools
 from flycam_agent.common import contract
-from flycam_agent.common.scenario import STABILISED_MOUNTS, Scenario, scenario_to_yaml
+from flycam_agent.common.contract import STABILISED_MOUNTS
+from flycam_agent.common.scenario import Scenario, scenario_to_yaml
 from flycam_agent.ros import ros_io
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare, WorldState
 from flycam_tools.bag import RUN_COMPLETE, RUN_STATUS_KEY, RunWriter

@@ -25,7 +25,8 @@ import numpy as np
 
 from flycam_agent.common.contract import STABILISED_MOUNTS
 from flycam_agent.common.geometry import FloatArray, quat_to_matrix
-from flycam_agent.common.scenario import Scenario, agent_config, message_loss
+from flycam_agent.common.scenario import Scenario
+from flycam_agent.core.config import agent_config, message_loss
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.core.scheduler import AgentScheduler, Decided, ShareOut
 from flycam_tools.metrics import DetectionSeries, GroundTruthSeries

@@ -30,21 +30,13 @@ from typing import Any
 
 import yaml
 
-from flycam_agent.common.contract import CAMERA_MODES, CAMERA_MOUNTS, HEADING_MODES, STABILISED_MOUNTS, TAKEOFF_YAWS
-from flycam_agent.core.agent import AgentConfig
-from flycam_agent.core.faults import MessageLoss
+from flycam_agent.common.params import BOUNDS, altitude_problem, gain_alpha_max_problem, neighbours_problem, problem
 
 __all__ = [
-    "CAMERA_MODES",
-    "CAMERA_MOUNTS",
-    "HEADING_MODES",
     "PRESETS",
-    "STABILISED_MOUNTS",
     "Scenario",
     "ScenarioError",
-    "agent_config",
     "load_scenario",
-    "message_loss",
     "parse_assignment",
     "preset_path",
     "scenario_to_yaml",
@@ -163,44 +155,14 @@ class Scenario:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             _check_type(field.name, value, _FIELD_TYPES[field.name])
-        _require(
-            self.n_cameras >= 3, "n_cameras", self.n_cameras, "must be >= 3 (the circle rule needs two neighbours)"
-        )
-        _require(self.formation_radius > 0, "formation_radius", self.formation_radius, "must be > 0 [m]")
-        _require(self.altitude > 0, "altitude", self.altitude, "must be > 0 [m]")
-        _require(self.image_size > 0, "image_size", self.image_size, "must be > 0 [px]")
-        _require(0 < self.angle_of_view < math.pi, "angle_of_view", self.angle_of_view, "must be in (0, pi) [rad]")
-        _require(self.control_period > 0, "control_period", self.control_period, "must be > 0 [s]")
-        _require(self.physics_substeps >= 1, "physics_substeps", self.physics_substeps, "must be >= 1")
-        _require(
-            self.neighbours >= 2 and self.neighbours % 2 == 0 and self.neighbours < self.n_cameras,
-            "neighbours", self.neighbours, f"must be even, >= 2 and < n_cameras ({self.n_cameras})",
-        )
-        _require(self.proximity_noise >= 0, "proximity_noise", self.proximity_noise, "must be >= 0 [m]")
-        _require(self.odometry_drift >= 0, "odometry_drift", self.odometry_drift, "must be >= 0 [m/sqrt(s)]")
-        _require(self.target_size > 0, "target_size", self.target_size, "must be > 0 [m]")
-        _require(self.steps >= 0, "steps", self.steps, "must be >= 0 (0 = the whole trajectory)")
-        _require(self.seed >= 0, "seed", self.seed, "must be >= 0")
-        _require(self.step_timeout > 0, "step_timeout", self.step_timeout, "must be > 0 [s]")
-        _require(self.share_timeout > 0, "share_timeout", self.share_timeout, "must be > 0 [s]")
-        _require(0 <= self.share_loss <= 1, "share_loss", self.share_loss, "must be in [0, 1]")
-        _require(0 <= self.image_loss <= 1, "image_loss", self.image_loss, "must be in [0, 1]")
-        _require(self.camera_mode in CAMERA_MODES, "camera_mode", self.camera_mode, f"must be one of {CAMERA_MODES}")
-        _require(
-            self.heading_mode in HEADING_MODES, "heading_mode", self.heading_mode, f"must be one of {HEADING_MODES}"
-        )
-        _require(
-            self.camera_mount in CAMERA_MOUNTS, "camera_mount", self.camera_mount, f"must be one of {CAMERA_MOUNTS}"
-        )
-        _require(self.takeoff_yaw in TAKEOFF_YAWS, "takeoff_yaw", self.takeoff_yaw, f"must be one of {TAKEOFF_YAWS}")
+        for name in BOUNDS:  # the shared table of allowed values (params.py)
+            text = problem(name, getattr(self, name))
+            _require(text is None, name, getattr(self, name), text or "")
         _require(bool(self.trajectory.strip()), "trajectory", self.trajectory, "must not be empty")
-        try:
-            agent_config(self)
-        except ValueError as err:  # AgentConfig's messages start with the field ("AgentConfig.alpha must be ...")
-            words = str(err).split()
-            first = words[0].removeprefix("AgentConfig.") if words else ""
-            key = first if first in _FIELD_TYPES else None
-            raise ScenarioError(str(err), key=key) from err
+        for name, text in (("neighbours", neighbours_problem(self.neighbours, self.n_cameras)),
+                           ("gain_alpha_max", gain_alpha_max_problem(self.gain_alpha_max, self.alpha)),
+                           ("altitude", altitude_problem(self.altitude, self.target_size))):
+            _require(text is None, name, getattr(self, name), text or "")
 
     def replace(self, **changes: Any) -> Scenario:
         """A copy with some values changed (validated like a file)."""
@@ -343,15 +305,3 @@ def load_scenario(
 def scenario_to_yaml(scenario: Scenario) -> str:
     """The resolved scenario as a params YAML file (round-trips through :func:`load_scenario`)."""
     return yaml.safe_dump({"/**": {"ros__parameters": scenario.as_dict()}}, sort_keys=False)
-
-
-def message_loss(scenario: Scenario, agent_id: int) -> MessageLoss:
-    """The fault-injection loss model of the messages agent ``agent_id`` receives."""
-    return MessageLoss(share_loss=scenario.share_loss, image_loss=scenario.image_loss, seed=scenario.seed,
-                       agent_id=agent_id)
-
-
-def agent_config(scenario: Scenario) -> AgentConfig:
-    """The agent's share of a scenario: every AgentConfig field of the same name, plus the start velocity."""
-    shared = {f.name: getattr(scenario, f.name) for f in dataclasses.fields(AgentConfig) if hasattr(scenario, f.name)}
-    return AgentConfig(**shared, start_velocity=(scenario.start_speed, 0.0, 0.0))

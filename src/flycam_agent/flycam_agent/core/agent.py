@@ -30,11 +30,10 @@ from enum import Enum
 import numpy as np
 
 from flycam_agent.common.geometry import FloatArray, quat_to_matrix
+from flycam_agent.common.params import BOUNDS, check, gain_alpha_max_problem
 from flycam_agent.core.checks import as_quaternion, as_rotation, as_vector3
 from flycam_agent.core.detection import TargetDetection, detect_target
 from flycam_agent.core.extensions import (
-    GAIN_SCHEDULES,
-    LOST_STRATEGIES,
     GainSchedule,
     LostTargetMemory,
     blackout_active,
@@ -42,7 +41,6 @@ from flycam_agent.core.extensions import (
     ungated_push,
 )
 from flycam_agent.core.formation import (
-    HEADING_MODES,
     GoalBranch,
     candidate_goal,
     consensus_velocity,
@@ -58,16 +56,6 @@ __all__ = ["AgentConfig", "FlyingCamera", "GoalResult", "PredictResult", "StepPh
 
 _DEFAULT_HEADING = (1.0, 0.0, 0.0)
 """Take-off heading used when the body x axis of the first attitude is vertical (ENU x)."""
-
-
-def _finite(name: str, value: float) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"AgentConfig.{name} must be a number, got {value!r}") from err
-    if not math.isfinite(out):
-        raise ValueError(f"AgentConfig.{name} must be finite, got {value!r}")
-    return out
 
 
 @dataclass(frozen=True)
@@ -120,25 +108,9 @@ class AgentConfig:
     blackout_agents: int = 0
 
     def __post_init__(self) -> None:
-        alpha = _finite("alpha", self.alpha)
-        if alpha < 0.0:
-            raise ValueError(f"AgentConfig.alpha must be >= 0 [m/s per step], got {self.alpha!r}")
-        if isinstance(self.tau_a, bool) or not isinstance(self.tau_a, int) or self.tau_a < 1:
-            raise ValueError(f"AgentConfig.tau_a must be an integer >= 1 [steps], got {self.tau_a!r}")
-        if _finite("epsilon", self.epsilon) < 0.0:
-            raise ValueError(f"AgentConfig.epsilon must be >= 0 [m], got {self.epsilon!r}")
-        if _finite("sigma_m", self.sigma_m) <= 0.0:
-            raise ValueError(f"AgentConfig.sigma_m must be > 0 [px^2], got {self.sigma_m!r}")
-        if not 0.0 <= _finite("noise_pn", self.noise_pn) <= 1.0:
-            raise ValueError(f"AgentConfig.noise_pn must be in [0, 1], got {self.noise_pn!r}")
-        if not 0.0 <= _finite("miss_pm", self.miss_pm) <= 1.0:
-            raise ValueError(f"AgentConfig.miss_pm must be in [0, 1], got {self.miss_pm!r}")
-        if isinstance(self.image_size, bool) or not isinstance(self.image_size, int) or self.image_size <= 0:
-            raise ValueError(f"AgentConfig.image_size must be an integer > 0 [px], got {self.image_size!r}")
-        if self.heading_mode not in HEADING_MODES:
-            raise ValueError(f"AgentConfig.heading_mode must be one of {HEADING_MODES}, got {self.heading_mode!r}")
-        if _finite("control_period", self.control_period) <= 0.0:
-            raise ValueError(f"AgentConfig.control_period must be > 0 [s], got {self.control_period!r}")
+        for field in dataclasses.fields(self):  # the shared table of allowed values (common/params.py)
+            if field.name in BOUNDS:
+                check("AgentConfig", field.name, getattr(self, field.name))
         try:
             start = tuple(float(c) for c in self.start_velocity)
         except (TypeError, ValueError) as err:
@@ -157,19 +129,9 @@ class AgentConfig:
         if not isinstance(self.hold_altitude, bool):
             raise ValueError(f"AgentConfig.hold_altitude must be a bool, got {self.hold_altitude!r}")
         object.__setattr__(self, "start_velocity", (start[0], start[1], start[2]))
-        if self.gain_schedule not in GAIN_SCHEDULES:
-            raise ValueError(f"AgentConfig.gain_schedule must be one of {GAIN_SCHEDULES}, got {self.gain_schedule!r}")
-        if _finite("gain_alpha_max", self.gain_alpha_max) < alpha:
-            raise ValueError(
-                f"AgentConfig.gain_alpha_max must be >= alpha ({alpha}) [m/s per step], got {self.gain_alpha_max!r}"
-            )
-        if self.lost_strategy not in LOST_STRATEGIES:
-            raise ValueError(f"AgentConfig.lost_strategy must be one of {LOST_STRATEGIES}, got {self.lost_strategy!r}")
-        for name, low in (("gain_drift_steps", 1), ("lost_push_steps", 1), ("blackout_start", 0),
-                          ("blackout_steps", 0), ("blackout_agents", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"AgentConfig.{name} must be an integer >= {low}, got {value!r}")
+        text = gain_alpha_max_problem(self.gain_alpha_max, self.alpha)
+        if text is not None:
+            raise ValueError(f"AgentConfig.gain_alpha_max {text}, got {self.gain_alpha_max!r}")
 
 
 class StepPhase(Enum):

@@ -39,8 +39,8 @@ from std_msgs.msg import Header
 from flycam_agent.common import contract
 from flycam_agent.common.contract import STABILISED_MOUNTS, ShareKind, drone_topic, ring_neighbours
 from flycam_agent.common.geometry import quat_to_matrix
-from flycam_agent.common.scenario import agent_config, message_loss
 from flycam_agent.core.agent import GoalResult, PredictResult
+from flycam_agent.core.config import agent_config, message_loss
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.core.scheduler import AgentScheduler, ShareOut
 from flycam_agent.ros import ros_io

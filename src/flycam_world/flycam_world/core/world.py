@@ -22,6 +22,7 @@ Pure numpy (+ OpenCV through the ideal detector): no pybullet, no rclpy, no mess
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping, Sequence
@@ -31,8 +32,9 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from flycam_agent.common.contract import CAMERA_MODES, CAMERA_MOUNTS, TAKEOFF_YAWS, ring_neighbours
+from flycam_agent.common.contract import TAKEOFF_YAWS, ring_neighbours
 from flycam_agent.common.geometry import FloatArray, focal_length_px, matrix_to_quat
+from flycam_agent.common.params import BOUNDS, altitude_problem, check, neighbours_problem
 from flycam_world.core.mount import CameraMount, MountReading
 from flycam_world.core.se3 import RigidBodyState
 from flycam_world.core.sensors import Odometry, SensorNoise, odometry_from_state, proximity_readings
@@ -53,24 +55,8 @@ __all__ = [
 
 #: tolerance [s] between config.control_period and the trajectory's sample spacing
 _PERIOD_TOLERANCE_S = 1e-9
-_MIN_DRONES = 3
 #: a start velocity shorter than this [m/s] (horizontal) has no heading: the take-off yaw is 0
 _MIN_HEADING_SPEED = 1e-9
-
-
-def _check_positive(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
-        raise ValueError(f"WorldConfig.{name} must be a positive finite number, got {value!r}")
-
-
-def _check_non_negative(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
-        raise ValueError(f"WorldConfig.{name} must be a finite number >= 0, got {value!r}")
-
-
-def _check_int(name: str, value: int, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"WorldConfig.{name} must be an integer >= {minimum}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -123,38 +109,19 @@ class WorldConfig:
     camera_mount: str = "locked"
 
     def __post_init__(self) -> None:
-        _check_int("n_cameras", self.n_cameras, _MIN_DRONES)
         if not isinstance(self.trajectory, str) or not self.trajectory:
             raise ValueError(f"WorldConfig.trajectory must be a trajectory name or a path, got {self.trajectory!r}")
-        for name in ("formation_radius", "altitude", "control_period", "target_size"):
-            _check_positive(name, getattr(self, name))
-        for name in ("start_speed", "proximity_noise", "odometry_drift"):
-            _check_non_negative(name, getattr(self, name))
-        _check_int("image_size", self.image_size, 1)
-        if not (isinstance(self.angle_of_view, int | float) and 0.0 < self.angle_of_view < math.pi):
-            raise ValueError(f"WorldConfig.angle_of_view must be in (0, pi) rad, got {self.angle_of_view!r}")
-        _check_int("physics_substeps", self.physics_substeps, 1)
-        if self.camera_mode not in CAMERA_MODES:
-            raise ValueError(f"WorldConfig.camera_mode must be one of {CAMERA_MODES}, got {self.camera_mode!r}")
-        _check_int("neighbours", self.neighbours, 2)
-        if self.neighbours % 2 or self.neighbours >= self.n_cameras:
-            raise ValueError(
-                f"WorldConfig.neighbours must be even and < n_cameras = {self.n_cameras}, got {self.neighbours!r}"
-            )
-        _check_int("seed", self.seed, 0)
-        _check_int("steps", self.steps, 0)
-        if self.takeoff_yaw not in TAKEOFF_YAWS:
-            raise ValueError(f"WorldConfig.takeoff_yaw must be one of {TAKEOFF_YAWS}, got {self.takeoff_yaw!r}")
-        if self.camera_mount not in CAMERA_MOUNTS:
-            raise ValueError(f"WorldConfig.camera_mount must be one of {CAMERA_MOUNTS}, got {self.camera_mount!r}")
+        for field in dataclasses.fields(self):  # the shared table of allowed values (common/params.py)
+            if field.name in BOUNDS:
+                check("WorldConfig", field.name, getattr(self, field.name))
         wind = tuple(self.wind)
         if len(wind) != 3 or not all(isinstance(w, int | float) and math.isfinite(w) for w in wind):
             raise ValueError(f"WorldConfig.wind must be 3 finite numbers [N], got {self.wind!r}")
         object.__setattr__(self, "wind", tuple(float(w) for w in wind))
-        if self.altitude <= self.target_size:
-            raise ValueError(
-                f"WorldConfig.altitude {self.altitude!r} m must be above the target (size {self.target_size!r} m)"
-            )
+        for name, text in (("neighbours", neighbours_problem(self.neighbours, self.n_cameras)),
+                           ("altitude", altitude_problem(self.altitude, self.target_size))):
+            if text is not None:
+                raise ValueError(f"WorldConfig.{name} {text}, got {getattr(self, name)!r}")
 
 
 def _vector3(owner: str, name: str, value: FloatArray) -> FloatArray:
