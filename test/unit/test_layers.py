@@ -128,7 +128,7 @@ def test_there_is_no_import_cycle(graph: dict[str, set[str]]) -> None:
         stack.append(node)
         for nxt in sorted(graph.get(node, ())):
             if state.get(nxt) == 1:
-                return stack[stack.index(nxt):] + [nxt]
+                return [*stack[stack.index(nxt):], nxt]
             if state.get(nxt) is None:
                 found = visit(nxt)
                 if found:
