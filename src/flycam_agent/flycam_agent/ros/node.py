@@ -117,14 +117,7 @@ class AgentNode(Node):
         return self.scheduler.rejected
 
     def _log(self, level: str, message: str) -> None:
-        # one call site per severity: rclpy refuses a call site whose severity changes between calls
-        logger = self.get_logger()
-        if level == "error":
-            logger.error(message)
-        elif level == "warning":
-            logger.warning(message)
-        else:
-            logger.info(message)
+        ros_io.log(self, level, message)
 
     # ------------------------------------------------------------------ readiness
     def _missing_for_ready(self) -> list[str]:

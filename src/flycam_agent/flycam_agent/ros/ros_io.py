@@ -69,6 +69,7 @@ __all__ = [
     "drone_namespace",
     "drone_topic",
     "finite_vector",
+    "log",
     "mounting_msg",
     "point_msg",
     "quaternion_msg",
@@ -159,6 +160,20 @@ def point_msg(values: FloatArray | Sequence[float]) -> Point:
 def quaternion_msg(q_xyzw: FloatArray | Sequence[float]) -> Quaternion:
     x, y, z, w = (float(v) for v in q_xyzw)
     return Quaternion(x=x, y=y, z=z, w=w)
+
+
+def log(node: Node, level: str, message: str) -> None:
+    """Log one line through the node's ROS logger at ``level`` ("error", "warning" or anything else: info).
+
+    One call site per severity: rclpy refuses a call site whose severity changes between calls.
+    """
+    logger = node.get_logger()
+    if level == "error":
+        logger.error(message)
+    elif level == "warning":
+        logger.warning(message)
+    else:
+        logger.info(message)
 
 
 def mounting_msg(agent_id: int, stamp: Time, q_xyzw: FloatArray | Sequence[float]) -> TransformStamped:

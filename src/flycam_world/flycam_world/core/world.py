@@ -483,13 +483,18 @@ class WorldBase(ABC):
         yield from list(self._images.items())
         if len(self._images) == len(self.agent_ids):
             return
+        for agent_id, image in self._draw_missing():
+            self._images[agent_id] = image
+            yield agent_id, image
+            self._check_same_step(k)
+
+    def _draw_missing(self) -> Iterator[tuple[int, NDArray[np.uint8]]]:
+        """The images of the current step not drawn yet, as they are drawn (here: in id order, one by one)."""
         readings = self._mount_readings()
         for i in self.agent_ids:
             if i not in self._images:
                 eye, mount = readings[i]
-                self._images[i] = self._render(i, eye, mount.camera_rotation)
-                yield i, self._images[i]
-                self._check_same_step(k)
+                yield i, self._render(i, eye, mount.camera_rotation)
 
     def _check_same_step(self, step: int) -> None:
         if self._step != step:

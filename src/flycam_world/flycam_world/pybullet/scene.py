@@ -55,9 +55,6 @@ GROUND_TEXTURE_SEED = 7
 #: base colours of the checker (RGB, uint8): a mid green and a neutral grey
 GROUND_GREEN = (70, 125, 60)
 GROUND_GREY = (118, 118, 118)
-#: tolerance [s] between config.control_period and the trajectory's sample spacing
-_PERIOD_TOLERANCE_S = 1e-9
-_MIN_DRONES = 3
 
 
 def ground_texture(

@@ -188,30 +188,14 @@ class World(WorldBase):
                                               for i in self.agent_ids])
         self._submitted = True
 
-    def images_as_ready(self) -> Iterator[tuple[int, NDArray[np.uint8]]]:
-        """The current step's camera images as ``(agent_id, RGB uint8 (H, W, 3))``, each as soon as it is ready.
-
-        Images already rendered come first; then, with a pool, the others in the order the
-        workers finish them, or, without one, in id order as they are rendered here. Every
-        image of a step is rendered once (later calls and :meth:`sense` reuse them). Nothing in
-        "projection" mode. Raises ``RuntimeError`` if the world steps while the iterator runs.
-        """
+    def _draw_missing(self) -> Iterator[tuple[int, NDArray[np.uint8]]]:
+        """Without a pool: rendered here, in id order. With one: in the order the workers finish them."""
         if self._pool is None:
-            yield from super().images_as_ready()
-            return
-        self._require_open()
-        if self.config.camera_mode != "rendered":
-            return
-        k = self._step
-        yield from list(self._images.items())
-        if len(self._images) == len(self.agent_ids):
+            yield from super()._draw_missing()
             return
         self._submit_render()
         for index, image in self._pool.results():
-            agent_id = self.agent_ids[index]
-            self._images[agent_id] = image
-            yield agent_id, image
-            self._check_same_step(k)
+            yield self.agent_ids[index], image
 
     # ---------------------------------------------------------------------------- lifetime
     def close(self) -> None:

@@ -149,14 +149,7 @@ class WorldNode(Node):
 
     # ------------------------------------------------------------------ WorldPort
     def log(self, level: str, message: str) -> None:
-        # one call site per severity: rclpy refuses a call site whose severity changes between calls
-        logger = self.get_logger()
-        if level == "error":
-            logger.error(message)
-        elif level == "warning":
-            logger.warning(message)
-        else:
-            logger.info(message)
+        ros_io.log(self, level, message)
 
     def goal_publishers(self, agent_id: int) -> int:
         return self.count_publishers(drone_topic(agent_id, contract.GOAL))
