@@ -51,10 +51,14 @@ def _wait_for(predicate: object, timeout_s: float, what: str) -> None:
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, ros_env: dict[str, str]) -> None:
+@pytest.mark.parametrize("world", ["pybullet", "kinematic"])
+def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, fresh_ros_env: dict[str, str],
+                                               world: str) -> None:
+    ros_env = fresh_ros_env
     out = tmp_path / "run"
     script = subprocess.Popen(
-        ["bash", str(RUN_FORMATION), "--out", str(out), "--scenario", "lt", "--n", str(N), "--camera", "projection",
+        ["bash", str(RUN_FORMATION), "--out", str(out), "--world", world, "--scenario", "lt", "--n", str(N),
+         "--camera", "projection",
          "--trajectory", "T1", "--heading", "hold", "--set", f"steps={STEPS}", "--set", "step_timeout=2.0"],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     restarted: subprocess.Popen[str] | None = None
@@ -105,7 +109,10 @@ def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, ros_env: 
     assert summary["steps"] == STEPS
 
 
-def test_duplicate_agent_id_refuses_to_start(tmp_path: pathlib.Path, ros_env: dict[str, str]) -> None:
+@pytest.mark.parametrize("world", ["pybullet", "kinematic"])
+def test_duplicate_agent_id_refuses_to_start(tmp_path: pathlib.Path, fresh_ros_env: dict[str, str],
+                                             world: str) -> None:
+    ros_env = fresh_ros_env
     """A second process claiming drone 2 (already on the domain when the run starts): the world refuses."""
     scenario = tmp_path / "rogue.yaml"
     subprocess.run(["bash", "-c", f'source "{REPO_ROOT}/launch_scripts/env.sh" && python -m flycam_tools.cli '
@@ -117,7 +124,8 @@ def test_duplicate_agent_id_refuses_to_start(tmp_path: pathlib.Path, ros_env: di
         rogue_log = tmp_path / "rogue.log"
         _wait_for(lambda: rogue_log.is_file() and "flying camera 2" in rogue_log.read_text(), 60, "the rogue agent")
         out = tmp_path / "run"
-        result = subprocess.run(["bash", str(RUN_FORMATION), "--out", str(out), "--camera", "projection"],
+        result = subprocess.run(["bash", str(RUN_FORMATION), "--out", str(out), "--world", world, "--camera",
+                                 "projection"],
                                 env=ros_env, capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
         assert result.returncode == 1, result.stdout + result.stderr
         assert "duplicate agent ids [2]" in (out / "logs" / "world.log").read_text()

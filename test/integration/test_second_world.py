@@ -37,14 +37,16 @@ def test_world_node_with_the_kinematic_backend_imports_no_pybullet(ros_env: dict
 
 
 @pytest.mark.parametrize(
-    ("preset", "n", "camera", "heading"),
-    [("lt", 6, "rendered", "hold"), ("st", 8, "projection", "velocity")],
+    ("preset", "n", "camera", "heading", "extra"),
+    [("lt", 6, "rendered", "hold", []), ("st", 8, "projection", "velocity", ["--mount", "rigid"]),
+     # message loss by fault injection: the same shares and images are lost in the run and the reference
+     ("t1", 6, "projection", "goal", ["--set", "share_loss=0.2", "--set", "image_loss=0.1"])],
 )
 def test_agents_fly_unchanged_in_the_kinematic_world(tmp_path: pathlib.Path, ros_env: dict[str, str], preset: str,
-                                                     n: int, camera: str, heading: str) -> None:
+                                                     n: int, camera: str, heading: str, extra: list[str]) -> None:
     out = tmp_path / "run"
     args = ["--world", "kinematic", "--scenario", preset, "--n", str(n), "--camera", camera, "--heading", heading,
-            "--seed", "5", "--set", f"steps={STEPS}"]
+            "--seed", "5", "--set", f"steps={STEPS}", *extra]
     run_formation(out, args, env=ros_env)
     world_log = (out / "logs" / "world.log").read_text()
     assert "world (kinematic):" in world_log and f"run complete: {STEPS} steps" in world_log
@@ -52,7 +54,9 @@ def test_agents_fly_unchanged_in_the_kinematic_world(tmp_path: pathlib.Path, ros
 
     bag = agent_outputs(out / "bag", n)  # asserts one of each agent output per drone and step
     assert bag["goal_position"].shape == (STEPS, n, 3)
-    assert np.all(bag["detection_status"][0] == DetectionStatus.DETECTED)
+    lossy = "share_loss=0.2" in extra
+    if not lossy:  # a lost image is "not detected", even at step 0
+        assert np.all(bag["detection_status"][0] == DetectionStatus.DETECTED)
     for name in ("goal_position", "goal_heading", "predicted_velocity", "consensus_velocity"):
         assert np.all(np.isfinite(bag[name])), name
 
@@ -63,7 +67,8 @@ def test_agents_fly_unchanged_in_the_kinematic_world(tmp_path: pathlib.Path, ros
 
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == STEPS and summary["n_cameras"] == n
-    assert summary["formation_error_max"] < FORMATION_ERROR_MAX_M
+    if not lossy:
+        assert summary["formation_error_max"] < FORMATION_ERROR_MAX_M
     if preset == "lt":  # SPEC 4: heading hold keeps every camera on the target on LT
         assert summary["view_ratio_mean"] == 1.0 and summary["view_ratio_min"] == 1.0
         assert summary["detection_ratio_min"] == 1.0

@@ -43,11 +43,13 @@ def _processes_mentioning(text: str) -> list[str]:
     return found
 
 
+@pytest.mark.parametrize("world", ["pybullet", "kinematic"])
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_stop_mid_run_keeps_every_step(tmp_path: pathlib.Path, ros_env: dict[str, str], sig: int) -> None:
+def test_stop_mid_run_keeps_every_step(tmp_path: pathlib.Path, ros_env: dict[str, str], sig: int, world: str) -> None:
     out = tmp_path / "run"
     script = subprocess.Popen(
-        ["bash", str(RUN_FORMATION), "--out", str(out), "--scenario", "t1", "--n", str(N), "--camera", "projection"],
+        ["bash", str(RUN_FORMATION), "--out", str(out), "--world", world, "--scenario", "t1", "--n", str(N),
+         "--camera", "projection"],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + TIMEOUT_S
