@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import pathlib
 import signal
+import struct
 import subprocess
 from collections.abc import Sequence
 
@@ -74,3 +75,22 @@ def agent_outputs(bag: pathlib.Path, n: int) -> dict[str, np.ndarray]:
         assert len(values) == steps * n, f"{name}: {len(values)} messages for {steps} steps x {n} drones"
         out[name] = np.array([[values[(k, i)] for i in range(n)] for k in range(steps)])
     return out
+
+
+def _comparable(value: object) -> object:
+    """A value of a decoded rosbags message as nested plain data; floats by their bytes (NaN == NaN)."""
+    if isinstance(value, np.ndarray):
+        return ("array", value.dtype.str, value.shape, value.tobytes())
+    if isinstance(value, list | tuple):
+        return [_comparable(v) for v in value]
+    if isinstance(value, float):
+        return ("float", struct.pack("<d", value))
+    fields = getattr(value, "__dataclass_fields__", None)
+    if fields is not None:
+        return {name: _comparable(getattr(value, name)) for name in fields}
+    return value
+
+
+def decoded_messages(bag: pathlib.Path) -> list[tuple[str, int, object]]:
+    """Every message of a bag in record order as (topic, record time [ns], comparable content)."""
+    return [(topic, stamp, _comparable(msg)) for topic, _type, stamp, msg in iter_messages(bag)]

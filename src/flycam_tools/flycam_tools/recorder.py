@@ -160,6 +160,12 @@ class RecorderNode(Node):
         self.origins_written = False
         self.scene_written = 0  # messages of the scene (/tf, /tf_static, /flycam/markers) written
         self.pending: dict[int, dict[str, bytes]] = {}
+        # latched messages (a rigid camera's mountings) arrive in DDS delivery order: they are held
+        # until every one is in (or step 0 is written) and written in topic order, so the same run
+        # gives the same bag
+        self.latched_topics = [t for t in self.topics if not t.per_step]
+        self.latched_pending: dict[str, list[bytes]] = {}
+        self.latched_written = not self.latched_topics
         self.bucket_started: dict[int, float] = {}  # wall time of each pending step's first message
         # drones whose agent messages stopped (killed agent): a step is complete without them
         self.silent: set[int] = set()
@@ -197,10 +203,9 @@ class RecorderNode(Node):
             self.counts[topic.name] += 1
             stamp = stamp_ns_of_cdr(data)
             if not topic.per_step:
-                self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
-                if topic.msg_class is TransformStamped:  # a rigid camera's mounting: a static transform
-                    self._write_scene_message(TF_STATIC_TOPIC, tf_message(self.writer.typestore, [
-                        self._mounting_transform(deserialize_message(data, TransformStamped), stamp)]), stamp)
+                self.latched_pending.setdefault(topic.name, []).append(bytes(data))
+                if self.latched_written or len(self.latched_pending) == len(self.latched_topics):
+                    self._write_latched()
                 return
             step = round(stamp / self.period_ns)
             if step < self.next_step:  # a late duplicate of a written step: keep it, after the fact
@@ -246,7 +251,20 @@ class RecorderNode(Node):
                                   f"{SILENCE_FACTOR * self.scenario.share_timeout:.1f} s: recording without them")
         self._flush_complete()
 
+    def _write_latched(self) -> None:
+        """Write the latched messages held so far, in topic order (a rigid mounting also as /tf_static)."""
+        for topic in self.latched_topics:
+            for data in self.latched_pending.pop(topic.name, []):
+                stamp = stamp_ns_of_cdr(data)
+                self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
+                if topic.msg_class is TransformStamped:  # a rigid camera's mounting: a static transform
+                    self._write_scene_message(TF_STATIC_TOPIC, tf_message(self.writer.typestore, [
+                        self._mounting_transform(deserialize_message(data, TransformStamped), stamp)]), stamp)
+        self.latched_written = True
+
     def _write_step(self, step: int) -> None:
+        if not self.latched_written:
+            self._write_latched()
         bucket = self.pending.pop(step, {})
         self.bucket_started.pop(step, None)
         stamp = step * self.period_ns
@@ -351,6 +369,7 @@ class RecorderNode(Node):
         self.writer.set_custom_data(RUN_STATUS_KEY, status)
         for step in sorted(self.pending):
             self._write_step(step)
+        self._write_latched()
         self.writer.close()
         received = sum(self.counts.values())
         self.get_logger().info(
