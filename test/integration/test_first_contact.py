@@ -136,7 +136,9 @@ def test_ctrl_c_during_the_run_marks_the_bag(tmp_path: pathlib.Path, ros_env: di
     assert judged.returncode == 0, judged.stderr
     assert judged.stdout.splitlines()[0].startswith(f"run {status}")
     report = json.loads((out / "bag_judge" / "report.json").read_text())
-    assert report["run_status"] == status and report["steps"] == int(match.group(1))
+    # steps 0..k-1 are complete; the bag also keeps what had arrived of step k (nothing recorded is
+    # lost), so the judge may measure k or k + 1 steps of ground truth
+    assert report["run_status"] == status and report["steps"] in (int(match.group(1)), int(match.group(1)) + 1)
 
 
 def test_ctrl_c_during_the_judge_stage_is_one_line_and_writes_nothing(tmp_path: pathlib.Path,
