@@ -236,7 +236,7 @@ def fig4(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathli
             if camera == "projection":
                 ax.plot(steps, y, color=N_COLOURS.get(n), lw=1.0, label=f"N={n} (mean {mean:.2f})")
             else:
-                ax.plot(steps, y, color="black", lw=0.8, ls="--", label=f"N={n} rendered ({mean:.2f})")
+                ax.plot(steps, y, color=N_COLOURS.get(n), lw=1.6, ls=":", label=f"N={n} rendered ({mean:.2f})")
             turns = turn_response(ratio, turning)
             table.append((traj, n, camera, result["view_ratio_mean"], result["view_ratio_min"],
                           turns["ratio_in_turns"], turns["ratio_outside_turns"],
@@ -247,8 +247,7 @@ def fig4(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathli
         _ratio_axes(ax, "time step k")
         ax.set_title(f"({'ab'[c] if c < 2 else c}) {traj}: view ratio ({SMOOTH_STEPS}-step mean)", fontsize="medium")
         ax.legend(fontsize="small", loc="lower left")
-    fig.suptitle("Fig. 4: ratio of cameras viewing the target over time (goal heading, locked mount; "
-                 "projection camera, dashed: rendered)")
+    fig.suptitle("Fig. 4: view ratio over time, goal heading, locked mount (solid: projection, dotted: rendered)")
     text = _table(("trajectory", "N", "camera", "mean ratio", "min ratio", "mean in turns", "mean outside turns",
                    "turns with a dip", "max steps to recover after a turn", "first step < 1"), table)
     return [_save(fig, out / "fig4_ratio_t1_t2.png")], text
