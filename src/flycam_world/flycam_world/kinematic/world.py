@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,11 +52,12 @@ from flycam_world.core.silhouette import NEAR_CLIP_M, target_mask
 from flycam_world.core.world import DroneGoal, WorldBase, WorldConfig
 
 __all__ = [
-    "GROUND_TILE_M",
+    "GROUND",
     "MIN_HEADING_NORM",
     "NEAR_CLIP_M",
     "SKY_RGB",
     "TARGET_RGB",
+    "GroundLook",
     "KinematicWorld",
     "render_view",
 ]
@@ -64,13 +66,25 @@ __all__ = [
 TARGET_RGB = (255, 0, 0)
 #: colour of rays that miss the ground (above the horizon): pale blue-grey, far from red
 SKY_RGB = (180, 196, 214)
-#: side [m] of one ground checker square
-GROUND_TILE_M = 2.0
-#: grey levels (R = G = B) of the two checker colours
-GROUND_DARK_LEVEL = 100.0
-GROUND_LIGHT_LEVEL = 150.0
-#: relative luminance variation per checker square (a deterministic hash of the square's indices)
-GROUND_VARIATION = 0.2
+
+
+@dataclass(frozen=True)
+class GroundLook:
+    """How the kinematic world draws the ground: a grey checker, R = G = B (never red).
+
+    Attributes:
+        tile_m: side [m] of one checker square.
+        dark_level, light_level: grey levels of the two checker colours.
+        variation: relative luminance variation per square (a deterministic hash of its indices).
+    """
+
+    tile_m: float = 2.0
+    dark_level: float = 100.0
+    light_level: float = 150.0
+    variation: float = 0.2
+
+
+GROUND = GroundLook()
 #: a goal heading shorter than this (xy plane) keeps the current yaw
 MIN_HEADING_NORM = 1e-9
 _HASH_X = 73856093
@@ -80,11 +94,11 @@ _HASH_LEVELS = 256
 
 def _ground_levels(x: FloatArray, y: FloatArray) -> FloatArray:
     """Grey level of the ground at world (x, y) [m]: checker squares with a per-square luminance hash."""
-    ix = np.floor(x / GROUND_TILE_M).astype(np.int64)
-    iy = np.floor(y / GROUND_TILE_M).astype(np.int64)
-    base = np.where((ix + iy) % 2 == 0, GROUND_DARK_LEVEL, GROUND_LIGHT_LEVEL)
+    ix = np.floor(x / GROUND.tile_m).astype(np.int64)
+    iy = np.floor(y / GROUND.tile_m).astype(np.int64)
+    base = np.where((ix + iy) % 2 == 0, GROUND.dark_level, GROUND.light_level)
     hashed = ((ix * _HASH_X) ^ (iy * _HASH_Y)) % _HASH_LEVELS
-    factor = 1.0 + GROUND_VARIATION * (hashed / (_HASH_LEVELS - 1) - 0.5)
+    factor = 1.0 + GROUND.variation * (hashed / (_HASH_LEVELS - 1) - 0.5)
     return np.asarray(base * factor, dtype=float)
 
 
