@@ -205,6 +205,24 @@ def test_console_entry_point_in_a_subprocess(tmp_path: Path) -> None:
     assert proc.stdout == ""
 
 
+def test_a_closed_stdout_ends_the_judge_quietly_with_its_results_complete(tmp_path: Path) -> None:
+    """`flycam-judge BAG | head`: the reader goes away before the report is printed."""
+    bag = write_run(tmp_path / "run", border_case_ground_truth(), border_case_detections())
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flycam_tools.entry", "judge", str(bag), "--out", str(tmp_path / "out"), "--no-figures"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # no reader: the judge's print gets EPIPE
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert "Traceback" not in err and err == "", err
+    assert json.loads((tmp_path / "out" / "report.json").read_text())["steps"] == 4
+
+
 def test_help_documents_the_default_output_dir(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["--help"])

@@ -10,12 +10,15 @@ import machinery. Once loaded, the tool's ``main`` handles Ctrl-C itself (nothin
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
-__all__ = ["EXIT_INTERRUPTED", "TOOLS", "director", "judge", "main", "sim"]
+__all__ = ["EXIT_BROKEN_PIPE", "EXIT_INTERRUPTED", "TOOLS", "director", "judge", "main", "sim"]
 
 EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141
+"""128 + SIGPIPE: what a shell tool returns when its reader went away (``flycam-judge BAG | head``)."""
 TOOLS: dict[str, tuple[str, str]] = {
     "judge": ("flycam_tools.judge", "flycam-judge"),
     "director": ("flycam_tools.director", "flycam-director"),
@@ -32,6 +35,14 @@ def _run(tool: str, argv: Sequence[str] | None) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted; nothing written", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # The reader of stdout closed it (e.g. `| head`). The tools print only after their files
+        # are complete, so nothing is lost; point stdout at /dev/null so that the interpreter's
+        # final flush does not raise a second time, and exit quietly as a shell tool would.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE
 
 
 def judge() -> int:
