@@ -1,8 +1,9 @@
 """A running agent rejects bad messages with one logged line each and keeps working.
 
 The test plays the world and two neighbours for agent fc1 (N = 3): it sends a wrong-encoding
-image, a wrong-size image, NaN odometry, NaN and forged velocity shares, a message from the
-future, neighbour readings naming a non-neighbour, then one good step, and checks that
+image, a wrong-size image, NaN odometry, bytes that are not an Odometry (the agent decodes raw
+CDR), NaN and forged velocity shares, a message from the future, neighbour readings naming a
+non-neighbour, then one good step, and checks that
 (1) each bad input is named in the agent's log, (2) there is no traceback, (3) the good step
 still gives a predicted velocity of step 0.
 """
@@ -22,6 +23,7 @@ rclpy = pytest.importorskip("rclpy")
 
 from geometry_msgs.msg import TransformStamped, Vector3  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 
 from flycam_agent.common.geometry import look_at_optical, matrix_to_quat  # noqa: E402
@@ -91,6 +93,7 @@ def test_agent_rejects_bad_messages_and_keeps_working(tmp_path: pathlib.Path, ro
         bad_odom = _odom(0)
         bad_odom.pose.pose.position.y = math.nan
         pub_odom.publish(bad_odom)
+        pub_odom.publish(serialize_message(_odom(0))[:-8])  # bytes that are not a whole Odometry (raw CDR)
         pub_share3.publish(_share(3, 0, math.inf))
         pub_share3.publish(_share(2, 0, 1.0))  # drone 2 on drone 3's topic
         pub_share2.publish(_share(2, 50, 1.0))  # far ahead
@@ -119,6 +122,7 @@ def test_agent_rejects_bad_messages_and_keeps_working(tmp_path: pathlib.Path, ro
         "image encoding 'bgr8' is not supported",
         "image is 64x64 px, expected 100x100",
         "odometry position holds a non-finite value",
+        "rejected odometry: Odometry: truncated at byte",
         "holds a non-finite value (inf",
         "sent on drone 3's topic by drone 2",
         "step 50 is from the future",

@@ -27,7 +27,8 @@ def test_two_runs_give_the_same_bag(tmp_path: pathlib.Path, ros_env: dict[str, s
         run_formation(tmp_path / name, ARGS, env=ros_env)
         bags.append(decoded_messages(tmp_path / name / "bag"))
     first, second = bags
-    assert len(first) == len(second) > 40 * (8 * 6 + 2)  # 8 N + 2 per step with a rigid camera
+    assert len(first) == len(second) > 40 * (7 * 6 + 2)  # 7 N + 2 per step with a rigid camera
     for index, (a, b) in enumerate(zip(first, second, strict=True)):
         assert a == b, f"message {index} differs: {a[0]} at {a[1]} ns vs {b[0]} at {b[1]} ns"
     assert sum(1 for topic, _, _ in first if topic.endswith("/camera/mounting")) == 6
+    assert sum(1 for topic, _, _ in first if topic.endswith("/camera/camera_info")) == 6  # latched, once

@@ -60,8 +60,8 @@ def test_a_run_in_a_log_shows_progress_and_says_what_it_counted(tmp_path: pathli
     assert in_bag == sum(counts.values())
     assert acks == counts["/flycam/step_ack"] == 40
     assert scene == counts["/tf"] + counts["/tf_static"] + counts["/flycam/markers"] == 40 + 1 + 40
-    # 8 N + 2 per step, and the camera mounting: per step for the default (stabilised) mount
-    assert received == 40 * (9 * 4 + 2)
+    # 7 N + 2 per step, the camera mounting per step for the default (stabilised) mount, the camera infos once
+    assert received == 40 * (8 * 4 + 2) + 4
     assert received + acks + scene == in_bag
     assert "what these are" in result.stdout  # the judge explains its numbers
 

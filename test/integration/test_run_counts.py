@@ -3,9 +3,10 @@
 Counted from the bag by step (the step of a message is its header stamp / dk, the stamp of step k
 being exactly k dk): N images per step for every step, exactly one goal per drone per step (and
 its ``step`` field agrees with its stamp), one of every other per-step topic, one step ack per step,
-and the camera mounting: one per drone and step for a stabilised mount (locked, the default), one
-latched per drone for a rigid camera; and the recorder's 3D scene: one /tf and one /flycam/markers
-per step, one /tf_static. Run on both world implementations: each must keep the lockstep contract.
+the camera info once per drone (latched, stamped 0), and the camera mounting: one per drone and step
+for a stabilised mount (locked, the default), one latched per drone for a rigid camera; and the
+recorder's 3D scene: one /tf and one /flycam/markers per step, one /tf_static. Run on both world
+implementations: each must keep the lockstep contract.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ N = 12
 STEPS = 60
 NS_PER_STEP = 40_000_000  # dk = 0.04 s
 MOUNTING_SUFFIX = "camera/mounting"
+CAMERA_INFO_SUFFIX = "camera/camera_info"
 SCENE_TOPICS = ("/tf", "/flycam/markers")  # the recorder's 3D scene, one message per step
 _DRONE_TOPIC = re.compile(r"^/fc(\d+)/(.+)$")
 
@@ -50,6 +52,7 @@ def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: d
     images: collections.Counter[int] = collections.Counter()
     goals: collections.Counter[tuple[int, int]] = collections.Counter()
     mountings: collections.Counter[tuple[int, int]] = collections.Counter()  # (stamp step, drone)
+    infos: collections.Counter[tuple[int, int]] = collections.Counter()  # (stamp step, drone)
     scene: dict[str, collections.Counter[int]] = collections.defaultdict(collections.Counter)
     for topic, _msgtype, record_ns, msg in iter_messages(out / "bag"):
         if topic in (*SCENE_TOPICS, "/tf_static"):  # TFMessage and MarkerArray have no header of their own
@@ -59,9 +62,10 @@ def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: d
             continue
         stamp = _stamp_ns(topic, msg)
         match = _DRONE_TOPIC.match(topic)
-        if match and match.group(2) == MOUNTING_SUFFIX:
+        if match and match.group(2) in (MOUNTING_SUFFIX, CAMERA_INFO_SUFFIX):
             assert stamp % NS_PER_STEP == 0, f"{topic}: stamp {stamp} ns is not a step time"
-            mountings[(stamp // NS_PER_STEP, int(match.group(1)))] += 1
+            latched = mountings if match.group(2) == MOUNTING_SUFFIX else infos
+            latched[(stamp // NS_PER_STEP, int(match.group(1)))] += 1
             continue
         assert stamp % NS_PER_STEP == 0, f"{topic}: stamp {stamp} ns is not a step time"
         assert record_ns == stamp, f"{topic}: recorded at {record_ns} ns, stamped {stamp} ns"
@@ -79,10 +83,12 @@ def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: d
     assert all(images[k] == N for k in every_step), {k: c for k, c in images.items() if c != N}
     assert set(goals) == {(k, i) for k in every_step for i in range(1, N + 1)}
     assert set(goals.values()) == {1}, {key: c for key, c in goals.items() if c != 1}
-    for topic in expected_topics(range(1, N + 1)):  # 8 N + 2 per-step topics and the acks
+    per_step_topics = [t for t in expected_topics(range(1, N + 1)) if not t.endswith(CAMERA_INFO_SUFFIX)]
+    for topic in per_step_topics:  # 7 N + 2 per-step topics and the acks
         counts = per_step.get(topic, collections.Counter())
         assert set(counts) == every_step and set(counts.values()) == {1}, f"{topic}: {dict(counts)}"
-    assert set(per_step) == set(expected_topics(range(1, N + 1))), "the bag holds unexpected topics"
+    assert set(per_step) == set(per_step_topics), "the bag holds unexpected topics"
+    assert infos == {(0, i): 1 for i in range(1, N + 1)}, f"camera infos (step, drone): {dict(infos)}"
     if scenario.camera_mount in STABILISED_MOUNTS:
         assert mountings == {(k, i): 1 for k in every_step for i in range(1, N + 1)}
     else:

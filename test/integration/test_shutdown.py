@@ -76,15 +76,19 @@ def test_stop_mid_run_keeps_every_step(tmp_path: pathlib.Path, ros_env: dict[str
     steps = record.ground_truth.steps
     assert len(steps) > 10 and list(steps) == list(range(len(steps)))
     assert len(steps) < 2000, "the stop came after the end"
-    # every step before the stop is complete: 8 N + 2 messages (the last step may be cut)
+    # every step before the stop is complete: 7 N + 2 messages (the last step may be cut)
     per_step: collections.Counter[int] = collections.Counter()
+    infos = 0
     for topic, _type, stamp, _msg in iter_messages(out / "bag", raw=True):
-        # the run's own messages: not the recorder's acks and 3D scene, nor the camera mountings
-        if topic not in ("/flycam/step_ack", "/tf", "/tf_static", "/flycam/markers") and \
+        # the run's own messages: not the recorder's acks and 3D scene, nor the latched camera mountings and infos
+        if topic.endswith("/camera/camera_info"):
+            infos += 1
+        elif topic not in ("/flycam/step_ack", "/tf", "/tf_static", "/flycam/markers") and \
                 not topic.endswith("/camera/mounting"):
             per_step[round(stamp / 40_000_000)] += 1
     last = max(per_step)
-    assert all(per_step[k] == 8 * N + 2 for k in range(last)), {k: c for k, c in per_step.items() if c != 8 * N + 2}
+    assert all(per_step[k] == 7 * N + 2 for k in range(last)), {k: c for k, c in per_step.items() if c != 7 * N + 2}
+    assert infos == N  # once per drone
     # the mcap package reads the file to its end as well
     with bag_file.open("rb") as handle:
         count = sum(1 for _ in make_reader(handle).iter_messages())

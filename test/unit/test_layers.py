@@ -23,7 +23,7 @@ PACKAGES = ("flycam_agent", "flycam_world", "flycam_tools")
 LAYERS: list[tuple[str, str]] = [
     ("common", r"flycam_agent\.common(\..*)?"),
     ("agent-core", r"flycam_agent\.core(\..*)?"),
-    ("ros-edge", r"flycam_agent\.ros\.ros_io"),
+    ("ros-edge", r"flycam_agent\.ros\.(ros_io|cdr)"),
     ("agent-node", r"flycam_agent\.ros(\..*)?"),
     ("world-core", r"flycam_world\.core(\..*)?"),
     ("world-pybullet", r"flycam_world\.pybullet(\..*)?"),

@@ -8,12 +8,13 @@ outputs are compared, field by field and exactly, with the recorded ones:
    written to ``DIR/scenario.yaml``; every agent reads it (``--params-file``), logs to
    ``DIR/logs/fc<i>.log``.
 2. A rigid camera's recorded mounting goes out once, latched (a stabilised mount's comes with
-   every step, as recorded, with the other inputs of the step). The replay then waits (facts, not
-   sleeps) for every agent's ``/flycam/ready``, for each of its input publishers to be matched
-   and for each agent output it listens to to have its publisher.
+   every step, as recorded, with the other inputs of the step), and so does each drone's first
+   recorded camera info (latched in the contract; a bag made before it was has one per step).
+   The replay then waits (facts, not sleeps) for every agent's ``/flycam/ready``, for each of its
+   input publishers to be matched and for each agent output it listens to to have its publisher.
 3. Lockstep, step by step: the recorded /clock of step k, then per drone its camera mounting (a
-   stabilised mount), image (or projection), camera info, odometry and neighbour readings of step k, as recorded (CDR
-   bytes). The agents talk to each other live: their velocity shares are theirs, not the
+   stabilised mount), image (or projection), odometry and neighbour readings of step k, as recorded
+   (CDR bytes). The agents talk to each other live: their velocity shares are theirs, not the
    bag's. The replay waits until it holds all four outputs of every agent for step k
    (``velocity/predicted``, ``velocity/consensus``, ``detection``, ``goal``), compares them with
    the recorded ones (:func:`flycam_tools.compare.first_difference`: every field, header
@@ -96,7 +97,6 @@ OUTPUT_CLASSES: dict[str, type] = {
     "flycam_msgs/msg/Goal": Goal,
 }
 """What every agent publishes once per step (topic suffix, type), in the order they are compared."""
-OPTIONAL_INPUTS = (ros_io.CAMERA_INFO,)
 SPIN_S = 0.05
 DEFAULT_START_TIMEOUT_S = 120.0
 DEFAULT_STEP_TIMEOUT_S = 30.0
@@ -189,17 +189,22 @@ class OpenLoopResult:
         )
 
 
-def _bag_metadata(bag: Path) -> tuple[dict[str, str], dict[str, str], dict[int, BagMessage]]:
-    """(custom data, topic -> type, mounting message per drone id) of a bag."""
-    mountings: dict[int, BagMessage] = {}
+def _bag_metadata(
+    bag: Path,
+) -> tuple[dict[str, str], dict[str, str], dict[int, BagMessage], dict[int, BagMessage]]:
+    """(custom data, topic -> type, first mounting message per drone id, first camera info per drone id) of a bag."""
+    firsts: dict[str, dict[int, BagMessage]] = {ros_io.MOUNTING: {}, ros_io.CAMERA_INFO: {}}
     with open_bag(bag) as reader:
         custom = {str(k): str(v) for k, v in dict(reader.storage.metadata.custom or {}).items()}
         types = {c.topic: c.msgtype for c in reader.connections if int(c.msgcount) > 0}
-        wanted = [c for c in reader.connections if c.topic.endswith(f"/{ros_io.MOUNTING}")]
-        for conn, timestamp, data in reader.messages(connections=wanted) if wanted else ():
-            agent = ros_io.agent_id_from_namespace(conn.topic.removesuffix(f"/{ros_io.MOUNTING}"))
-            mountings.setdefault(agent, BagMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data)))
-    return custom, types, mountings
+        for suffix, found in firsts.items():
+            wanted = [c for c in reader.connections if c.topic.endswith(f"/{suffix}")]
+            for conn, timestamp, data in reader.messages(connections=wanted) if wanted else ():
+                agent = ros_io.agent_id_from_namespace(conn.topic.removesuffix(f"/{suffix}"))
+                found.setdefault(agent, BagMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data)))
+                if len(found) == len(wanted):
+                    break
+    return custom, types, firsts[ros_io.MOUNTING], firsts[ros_io.CAMERA_INFO]
 
 
 def resolve_bag_scenario(
@@ -247,11 +252,15 @@ class _OpenLoop:
         self.camera_suffix = ros_io.IMAGE if rendered else ros_io.PROJECTION
         self.stabilised = scenario.camera_mount in STABILISED_MOUNTS
         inputs: list[tuple[str, type]] = [
-            (self.camera_suffix, Image if rendered else Detection), (ros_io.CAMERA_INFO, CameraInfo),
-            (ros_io.ODOM, Odometry), (ros_io.NEIGHBOURS, NeighbourReadings),
+            (self.camera_suffix, Image if rendered else Detection), (ros_io.ODOM, Odometry),
+            (ros_io.NEIGHBOURS, NeighbourReadings),
         ]
         self.mounting = {
             i: node.create_publisher(TransformStamped, drone_topic(i, ros_io.MOUNTING), ros_io.LATCHED_QOS)
+            for i in self.ids
+        }
+        self.camera_info = {
+            i: node.create_publisher(CameraInfo, drone_topic(i, ros_io.CAMERA_INFO), ros_io.CAMERA_INFO_QOS)
             for i in self.ids
         }
         self.inputs = {
@@ -336,10 +345,13 @@ class _OpenLoop:
             self.received[(agent_id, suffix)].setdefault(step, bytes(data))
         return handler
 
-    def wait_ready(self, mountings: dict[int, BagMessage]) -> None:
+    def wait_ready(self, mountings: dict[int, BagMessage], camera_infos: dict[int, BagMessage]) -> None:
         if not self.stabilised:  # a rigid camera's mounting, once
             for i in self.ids:
                 self.mounting[i].publish(mountings[i].data)
+        for i, info in camera_infos.items():  # latched, once
+            if i in self.camera_info:
+                self.camera_info[i].publish(info.data)
         names = {f"fc{i}" for i in self.ids}
 
         def done() -> bool:
@@ -375,8 +387,6 @@ class _OpenLoop:
                 topic = drone_topic(i, suffix)
                 given = first.get(topic)
                 if given is None:
-                    if suffix in OPTIONAL_INPUTS:
-                        continue
                     raise ReplayError(f"{self.bag}: no {topic} message of step {step}: cannot feed agent {i}")
                 self.inputs[topic].publish(given.data)
 
@@ -435,7 +445,7 @@ def _check_topics(bag: Path, types: dict[str, str], mountings: dict[int, BagMess
 def open_loop(node: Node, bag: str | os.PathLike[str], options: OpenLoopOptions) -> OpenLoopResult:
     """Run the open-loop regression of ``bag`` (module docstring); ``node`` carries the replay's endpoints."""
     path = Path(bag)
-    custom, types, mountings = _bag_metadata(path)
+    custom, types, mountings, camera_infos = _bag_metadata(path)
     out = options.out_dir
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -454,7 +464,7 @@ def open_loop(node: Node, bag: str | os.PathLike[str], options: OpenLoopOptions)
     differing = steps = 0
     try:
         loop.start_agents()
-        loop.wait_ready(mountings)
+        loop.wait_ready(mountings, camera_infos)
         if options.record is not None:
             writer = RunWriter(options.record, scenario_yaml=scenario_to_yaml(scenario),
                                version=str(getattr(flycam_tools, "__version__", "unknown"))).open()

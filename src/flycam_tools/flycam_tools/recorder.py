@@ -57,7 +57,7 @@ import flycam_tools
 from flycam_agent.common import contract
 from flycam_agent.common.contract import STABILISED_MOUNTS
 from flycam_agent.common.scenario import Scenario, scenario_to_yaml
-from flycam_agent.ros import ros_io
+from flycam_agent.ros import cdr, ros_io
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare, WorldState
 from flycam_tools.bag import RUN_COMPLETE, RUN_STATUS_KEY, RunWriter
 from flycam_tools.cli import OneLineParser
@@ -117,8 +117,9 @@ def run_topics(scenario: Scenario) -> list[RecordedTopic]:
         (ros_io.PREDICTED, VelocityShare), (ros_io.CONSENSUS, VelocityShare), (ros_io.DETECTION, Detection),
         (ros_io.GOAL, Goal),
     ]
-    for i in range(1, scenario.n_cameras + 1):
-        topics += [RecordedTopic(ros_io.drone_topic(i, suffix), cls, _msgtype(cls)) for suffix, cls in per_drone]
+    for i in range(1, scenario.n_cameras + 1):  # camera info: latched, once (and again on a change)
+        topics += [RecordedTopic(ros_io.drone_topic(i, suffix), cls, _msgtype(cls), per_step=cls is not CameraInfo)
+                   for suffix, cls in per_drone]
     if not stabilised:  # a rigid camera's mounting comes once, latched
         for i in range(1, scenario.n_cameras + 1):
             topics.append(RecordedTopic(ros_io.drone_topic(i, ros_io.MOUNTING), TransformStamped,
@@ -259,7 +260,7 @@ class RecorderNode(Node):
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
                 if topic.msg_class is TransformStamped:  # a rigid camera's mounting: a static transform
                     self._write_scene_message(TF_STATIC_TOPIC, tf_message(self.writer.typestore, [
-                        self._mounting_transform(deserialize_message(data, TransformStamped), stamp)]), stamp)
+                        self._mounting_transform(data, stamp)]), stamp)
         self.latched_written = True
 
     def _write_step(self, step: int) -> None:
@@ -297,11 +298,11 @@ class RecorderNode(Node):
         self.writer.write(topic, msg, timestamp_ns=stamp)
         self.scene_written += 1
 
-    def _mounting_transform(self, mounting: TransformStamped, stamp: int) -> Any:
-        """base_link -> camera_optical of a camera/mounting message (its frames are those of the contract)."""
-        t, q = mounting.transform.translation, mounting.transform.rotation
-        return transform(self.writer.typestore, mounting.header.frame_id, mounting.child_frame_id, stamp,
-                         (t.x, t.y, t.z), (q.x, q.y, q.z, q.w))
+    def _mounting_transform(self, data: bytes, stamp: int) -> Any:
+        """base_link -> camera_optical of a camera/mounting message's CDR (its frames are those of the contract)."""
+        mounting = cdr.decode_transform(data)
+        return transform(self.writer.typestore, mounting.frame_id, mounting.child_frame_id, stamp,
+                         mounting.translation, mounting.rotation)
 
     def _write_scene(self, bucket: dict[str, bytes], stamp: int, truth: GroundTruthSeries | None) -> None:
         """/tf_static (once, from the first ground truth), /tf and /flycam/markers of one step."""
@@ -315,13 +316,12 @@ class RecorderNode(Node):
         for i in self.ids:
             odom_data = bucket.get(ros_io.drone_topic(i, ros_io.ODOM))
             if odom_data is not None:
-                pose = deserialize_message(odom_data, Odometry).pose.pose
-                p, q = pose.position, pose.orientation
-                transforms.append(transform(ts, odom_frame(i), base_frame(i), stamp, (p.x, p.y, p.z),
-                                            (q.x, q.y, q.z, q.w)))
+                odom = cdr.decode_odometry(odom_data)
+                transforms.append(transform(ts, odom_frame(i), base_frame(i), stamp, odom.position,
+                                            odom.orientation))
             mounting = bucket.get(ros_io.drone_topic(i, ros_io.MOUNTING)) if self.stabilised else None
             if mounting is not None:
-                transforms.append(self._mounting_transform(deserialize_message(mounting, TransformStamped), stamp))
+                transforms.append(self._mounting_transform(mounting, stamp))
         if truth is not None:
             transforms.append(transform(ts, WORLD_FRAME, TARGET_FRAME, stamp, truth.target_position[0]))
         if transforms:

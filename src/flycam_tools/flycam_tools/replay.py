@@ -98,7 +98,7 @@ DEFAULT_ACK_TIMEOUT_S = 30.0
 DEFAULT_WAIT_TIMEOUT_S = 60.0
 RATE_MODE_DEPTH = 1000
 WAIT_POLL_S = 0.01
-LATCHED_SUFFIXES = (f"/{ros_io.MOUNTING}", ros_io.READY_TOPIC, contract.TF_STATIC_TOPIC)
+LATCHED_SUFFIXES = (f"/{ros_io.MOUNTING}", f"/{ros_io.CAMERA_INFO}", ros_io.READY_TOPIC, contract.TF_STATIC_TOPIC)
 
 
 def message_class(msgtype: str) -> type:
@@ -121,7 +121,7 @@ def message_class(msgtype: str) -> type:
 
 
 def is_latched(topic: str) -> bool:
-    """Topics published once and latched (transient local) in a run: camera mountings, /flycam/ready."""
+    """Topics published once and latched (transient local) in a run: camera mountings and infos, /flycam/ready."""
     return topic.endswith(LATCHED_SUFFIXES)
 
 

@@ -34,28 +34,37 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
-from std_msgs.msg import Header
 
 from flycam_agent.common import contract
-from flycam_agent.common.contract import STABILISED_MOUNTS, ShareKind, drone_topic, ring_neighbours
+from flycam_agent.common.contract import (
+    STABILISED_MOUNTS,
+    DetectionStatus,
+    ShareKind,
+    drone_topic,
+    ns_of_step,
+    ring_neighbours,
+    step_of_ns,
+)
 from flycam_agent.common.geometry import quat_to_matrix
 from flycam_agent.core.agent import GoalResult, PredictResult
 from flycam_agent.core.config import agent_config, message_loss
 from flycam_agent.core.detection import TargetDetection
 from flycam_agent.core.scheduler import AgentScheduler, ShareOut
-from flycam_agent.ros import ros_io
+from flycam_agent.ros import cdr, ros_io
 from flycam_agent.ros.ros_io import InputError
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare
 
 __all__ = ["AgentNode", "image_to_array", "main"]
 
+_SHARE_KINDS = frozenset(int(kind) for kind in ShareKind)
 READY_POLL_S = 0.02
 WAIT_LOG_PERIOD_S = 5.0
 SILENCE_POLL_S = 0.05
 
 
-def image_to_array(msg: Image, expected_size: int) -> np.ndarray:
-    """RGB uint8 (H, W, 3) view of a ``sensor_msgs/Image``; :class:`InputError` unless rgb8 of the expected size."""
+def image_to_array(msg: Image | cdr.ImageFields, expected_size: int) -> np.ndarray:
+    """RGB uint8 (H, W, 3) view of a ``sensor_msgs/Image`` (message or decoded fields); :class:`InputError` unless
+    rgb8 of the expected size."""
     if msg.encoding != "rgb8":
         raise InputError(f"image encoding {msg.encoding!r} is not supported, expected 'rgb8'")
     if msg.height != expected_size or msg.width != expected_size:
@@ -86,18 +95,24 @@ class AgentNode(Node):
         self.ready_sent = False
         self.last_wait_log = time.monotonic()
 
+        self.period = self.config.control_period
+        self.optical_frame = contract.camera_optical_frame(self.agent_id)
+        self.odom_frame = contract.odom_frame(self.agent_id)
+        # every per-step input is taken as CDR bytes (raw=True) and decoded by hand (flycam_agent.ros.cdr):
+        # no message objects on the way in or out (docs/PERFORMANCE.md, section 8)
         stream = ros_io.STREAM_QOS
         if self.scenario.camera_mode == "rendered":
-            self.create_subscription(Image, contract.IMAGE, self._on_image, stream)
+            self.create_subscription(Image, contract.IMAGE, self._on_image, stream, raw=True)
         else:
-            self.create_subscription(Detection, contract.PROJECTION, self._on_projection, stream)
-        self.create_subscription(CameraInfo, contract.CAMERA_INFO, self._on_camera_info, stream)
-        self.create_subscription(TransformStamped, contract.MOUNTING, self._on_mounting, ros_io.LATCHED_QOS)
-        self.create_subscription(Odometry, contract.ODOM, self._on_odom, stream)
-        self.create_subscription(NeighbourReadings, contract.NEIGHBOURS, self._on_neighbours, stream)
+            self.create_subscription(Detection, contract.PROJECTION, self._on_projection, stream, raw=True)
+        self.create_subscription(CameraInfo, contract.CAMERA_INFO, self._on_camera_info, ros_io.CAMERA_INFO_QOS)
+        self.create_subscription(TransformStamped, contract.MOUNTING, self._on_mounting, ros_io.LATCHED_QOS, raw=True)
+        self.create_subscription(Odometry, contract.ODOM, self._on_odom, stream, raw=True)
+        self.create_subscription(NeighbourReadings, contract.NEIGHBOURS, self._on_neighbours, stream, raw=True)
         for j in self.neighbour_ids:
-            self.create_subscription(VelocityShare, drone_topic(j, contract.PREDICTED), self._share_handler(j), stream)
-            self.create_subscription(VelocityShare, drone_topic(j, contract.CONSENSUS), self._share_handler(j), stream)
+            for suffix in (contract.PREDICTED, contract.CONSENSUS):
+                self.create_subscription(VelocityShare, drone_topic(j, suffix), self._share_handler(j), stream,
+                                         raw=True)
         self.pub_predicted = self.create_publisher(VelocityShare, contract.PREDICTED, stream)
         self.pub_consensus = self.create_publisher(VelocityShare, contract.CONSENSUS, stream)
         self.pub_detection = self.create_publisher(Detection, contract.DETECTION, stream)
@@ -165,91 +180,105 @@ class AgentNode(Node):
                 self._publish_detection(output.step, output.predicted)
                 self._publish_goal(output.step, output.goal)
 
-    def _on_mounting(self, msg: TransformStamped) -> None:
-        step = ros_io.step_of_stamp(msg.header.stamp, self.config.control_period)
-        what = f"camera mounting of step {step}" if self.stabilised else "camera mounting"
+    def _on_mounting(self, data: bytes) -> None:
+        what = "camera mounting"
         try:
-            mounting = quat_to_matrix(ros_io.finite_vector(msg.transform.rotation, what, "xyzw"))
-        except ValueError as err:
+            msg = cdr.decode_transform(data)
+            step = step_of_ns(msg.stamp_ns, self.period)
+            if self.stabilised:
+                what = f"camera mounting of step {step}"
+            mounting = quat_to_matrix(ros_io.finite_values(msg.rotation, what))
+        except ValueError as err:  # CdrError, InputError
             self.scheduler.reject(what, str(err))
             return
         self.scheduler.on_mounting(step, mounting)
         self._flush()
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
+        """Latched, once (and again on a change): the intrinsics must be those of the scenario."""
         if msg.width != self.config.image_size or msg.height != self.config.image_size:
             self.scheduler.reject("camera info", f"camera is {msg.width}x{msg.height} px, the scenario says "
                                                  f"image_size={self.config.image_size}")
 
-    def _on_image(self, msg: Image) -> None:
-        step = ros_io.step_of_stamp(msg.header.stamp, self.config.control_period)
+    def _on_image(self, data: bytes) -> None:
+        what = "image"
         try:
+            msg = cdr.decode_image(data)
+            what = f"image of step {step_of_ns(msg.stamp_ns, self.period)}"
             image = image_to_array(msg, self.config.image_size)
-        except InputError as err:
-            self.scheduler.reject(f"image of step {step}", str(err))
+        except ValueError as err:  # CdrError, InputError
+            self.scheduler.reject(what, str(err))
             return
-        self.scheduler.on_image(step, image)
+        self.scheduler.on_image(step_of_ns(msg.stamp_ns, self.period), image)
         self._flush()
 
-    def _on_projection(self, msg: Detection) -> None:
-        detection = TargetDetection.not_detected()
-        if msg.status == Detection.DETECTED:
-            try:
-                u, v = ros_io.finite_vector(msg, "projection", "uv")
-            except InputError as err:
-                self.scheduler.reject(f"projection of step {msg.step}", str(err))
-                return
-            detection = TargetDetection.from_projection(u, v, pixel_count=max(1, int(msg.pixel_count)),
-                                                        image_size=self.config.image_size)
+    def _on_projection(self, data: bytes) -> None:
+        what = "projection"
+        try:
+            msg = cdr.decode_detection(data)
+            what = f"projection of step {msg.step}"
+            detection = TargetDetection.not_detected()
+            if msg.status == DetectionStatus.DETECTED:
+                u, v = ros_io.finite_values((msg.u, msg.v), "projection")
+                detection = TargetDetection.from_projection(u, v, pixel_count=max(1, int(msg.pixel_count)),
+                                                            image_size=self.config.image_size)
+        except ValueError as err:  # CdrError, InputError
+            self.scheduler.reject(what, str(err))
+            return
         self.scheduler.on_image(int(msg.step), detection)
         self._flush()
 
-    def _on_odom(self, msg: Odometry) -> None:
-        step = ros_io.step_of_stamp(msg.header.stamp, self.config.control_period)
+    def _on_odom(self, data: bytes) -> None:
+        what = "odometry"
         try:
-            position = ros_io.finite_vector(msg.pose.pose.position, "odometry position")
-            attitude = ros_io.finite_vector(msg.pose.pose.orientation, "odometry orientation", "xyzw")
-            velocity_body = ros_io.finite_vector(msg.twist.twist.linear, "odometry velocity")
+            msg = cdr.decode_odometry(data)
+            step = step_of_ns(msg.stamp_ns, self.period)
+            what = f"odometry of step {step}"
+            position = ros_io.finite_values(msg.position, "odometry position")
+            attitude = ros_io.finite_values(msg.orientation, "odometry orientation")
+            velocity_body = ros_io.finite_values(msg.linear, "odometry velocity")
             velocity = quat_to_matrix(attitude) @ velocity_body  # twist is in the body frame (REP-105)
-        except ValueError as err:
-            self.scheduler.reject(f"odometry of step {step}", str(err))
+        except ValueError as err:  # CdrError, InputError, a zero quaternion
+            self.scheduler.reject(what, str(err))
             return
         self.scheduler.on_odometry(step, position, attitude, velocity)
         self._flush()
 
-    def _on_neighbours(self, msg: NeighbourReadings) -> None:
-        what = f"neighbour readings of step {msg.step}"
+    def _on_neighbours(self, data: bytes) -> None:
+        what = "neighbour readings"
         try:
+            msg = cdr.decode_neighbours(data)
+            what = f"neighbour readings of step {msg.step}"
             if msg.agent_id != self.agent_id:
                 raise InputError(f"readings are of drone {msg.agent_id}, this is drone {self.agent_id}")
             if len(msg.neighbour_ids) != len(msg.relative_positions):
                 raise InputError(f"{len(msg.neighbour_ids)} ids but {len(msg.relative_positions)} positions")
             readings = {}
             for j, vec in zip(msg.neighbour_ids, msg.relative_positions, strict=True):
-                if int(j) not in self.neighbour_ids:
+                if j not in self.neighbour_ids:
                     raise InputError(f"drone {j} is not a neighbour of drone {self.agent_id}")
-                readings[int(j)] = ros_io.finite_vector(vec, f"relative position of drone {j}")
-        except InputError as err:
+                readings[j] = ros_io.finite_values(vec, f"relative position of drone {j}")
+        except ValueError as err:  # CdrError, InputError
             self.scheduler.reject(what, str(err))
             return
-        self.scheduler.on_neighbours(int(msg.step), readings)
+        self.scheduler.on_neighbours(msg.step, readings)
         self._flush()
 
-    def _share_handler(self, neighbour: int) -> Callable[[VelocityShare], None]:
-        def handler(msg: VelocityShare) -> None:
-            what = f"velocity share of drone {msg.agent_id} step {msg.step}"
-            if msg.agent_id != neighbour:
-                self.scheduler.reject(what, f"sent on drone {neighbour}'s topic by drone {msg.agent_id}")
-                return
-            if msg.kind not in tuple(ShareKind):
-                self.scheduler.reject(what, f"unknown kind {msg.kind}")
-                return
+    def _share_handler(self, neighbour: int) -> Callable[[bytes], None]:
+        def handler(data: bytes) -> None:
+            what = f"velocity share on drone {neighbour}'s topic"
             try:
-                velocity = ros_io.finite_vector(msg.velocity, what)
-            except InputError as err:
+                msg = cdr.decode_share(data)
+                what = f"velocity share of drone {msg.agent_id} step {msg.step}"
+                if msg.agent_id != neighbour:
+                    raise InputError(f"sent on drone {neighbour}'s topic by drone {msg.agent_id}")
+                if msg.kind not in _SHARE_KINDS:
+                    raise InputError(f"unknown kind {msg.kind}")
+                velocity = ros_io.finite_values(msg.velocity, what)
+            except ValueError as err:  # CdrError, InputError
                 self.scheduler.reject(what, str(err))
                 return
-            self.scheduler.on_share(ShareKind(msg.kind), neighbour, int(msg.step), velocity)
+            self.scheduler.on_share(ShareKind(msg.kind), neighbour, msg.step, velocity)
             self._flush()
         return handler
 
@@ -257,26 +286,20 @@ class AgentNode(Node):
         self.scheduler.check_silence()
         self._flush()
 
-    # ------------------------------------------------------------------ outputs
-    def _header(self, step: int, frame: str) -> Header:
-        return Header(stamp=ros_io.stamp_of_step(step, self.config.control_period), frame_id=frame)
-
+    # ------------------------------------------------------------------ outputs (CDR bytes, flycam_agent.ros.cdr)
     def _publish_share(self, publisher: Any, share: ShareOut) -> None:
-        msg = VelocityShare(header=self._header(share.step, contract.ENU_FRAME), agent_id=self.agent_id,
-                            step=share.step, kind=int(share.kind), velocity=ros_io.vector3_msg(share.velocity))
-        publisher.publish(msg)
+        publisher.publish(cdr.encode_share(ns_of_step(share.step, self.period), contract.ENU_FRAME, self.agent_id,
+                                           share.step, int(share.kind), share.velocity.tolist()))
 
     def _publish_detection(self, step: int, result: PredictResult) -> None:
-        msg = Detection(header=self._header(step, contract.camera_optical_frame(self.agent_id)),
-                        agent_id=self.agent_id, step=step, status=int(result.status), u=float(result.u),
-                        v=float(result.v), pixel_count=int(result.pixel_count))
-        self.pub_detection.publish(msg)
+        self.pub_detection.publish(cdr.encode_detection(
+            ns_of_step(step, self.period), self.optical_frame, self.agent_id, step, int(result.status),
+            float(result.u), float(result.v), int(result.pixel_count)))
 
     def _publish_goal(self, step: int, goal: GoalResult) -> None:
-        msg = Goal(header=self._header(step, contract.odom_frame(self.agent_id)), agent_id=self.agent_id, step=step,
-                   position=ros_io.point_msg(goal.position), heading=ros_io.vector3_msg(goal.heading),
-                   feedforward_velocity=ros_io.vector3_msg(goal.feedforward_velocity), branch=int(goal.branch))
-        self.pub_goal.publish(msg)
+        self.pub_goal.publish(cdr.encode_goal(
+            ns_of_step(step, self.period), self.odom_frame, self.agent_id, step, goal.position.tolist(),
+            goal.heading.tolist(), goal.feedforward_velocity.tolist(), int(goal.branch)))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -48,6 +48,7 @@ from flycam_agent.common.scenario import Scenario, ScenarioError, from_mapping
 
 __all__ = [
     "CAMERA_INFO",
+    "CAMERA_INFO_QOS",
     "CONSENSUS",
     "DETECTION",
     "GOAL",
@@ -68,6 +69,7 @@ __all__ = [
     "declare_scenario",
     "drone_namespace",
     "drone_topic",
+    "finite_values",
     "finite_vector",
     "log",
     "mounting_msg",
@@ -97,6 +99,12 @@ LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
 )
 """Facts a late joiner needs: the camera mounting (rigid: once; stabilised: per step), the ready handshake."""
+
+CAMERA_INFO_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    history=HistoryPolicy.KEEP_LAST,
+)
+"""``camera/camera_info``: latched, published once and again only when the intrinsics change (the latest counts)."""
 
 
 class InputError(ValueError):
@@ -192,10 +200,15 @@ def mounting_msg(agent_id: int, stamp: Time, q_xyzw: FloatArray | Sequence[float
 
 def finite_vector(msg: Any, what: str, fields: str = "xyz") -> FloatArray:
     """numpy array of a Vector3/Point/Quaternion message; :class:`InputError` on NaN or inf."""
-    values = np.array([float(getattr(msg, name)) for name in fields])
+    return finite_values([float(getattr(msg, name)) for name in fields], what)
+
+
+def finite_values(values: Sequence[float], what: str) -> FloatArray:
+    """float64 numpy array of ``values`` (e.g. a vector decoded by :mod:`flycam_agent.ros.cdr`);
+    :class:`InputError` on NaN or inf."""
     if not all(math.isfinite(v) for v in values):
         raise InputError(f"{what} holds a non-finite value {tuple(float(v) for v in values)}")
-    return values
+    return np.array(values, dtype=float)
 
 
 SPIN_POLL_S = 0.2

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, TransformStamped
+from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
@@ -37,9 +37,9 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 from flycam_agent.common import contract
-from flycam_agent.common.contract import STABILISED_MOUNTS, WORLD_BACKENDS, drone_topic
+from flycam_agent.common.contract import STABILISED_MOUNTS, WORLD_BACKENDS, DetectionStatus, drone_topic, ns_of_step
 from flycam_agent.common.geometry import quat_to_matrix
-from flycam_agent.ros import ros_io
+from flycam_agent.ros import cdr, ros_io
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, WorldState
 from flycam_world.backends import make_world
 from flycam_world.core.config import world_config
@@ -52,6 +52,7 @@ READY_POLL_S = 0.02
 TIMEOUT_POLL_S = 0.05
 DEFAULT_START_TIMEOUT_S = 120.0
 AUTO_RENDER_WORKERS = -1
+_NO_TRANSLATION = (0.0, 0.0, 0.0)  # the camera centre is the body origin
 DISTORTION_COEFFICIENTS = 5  # plumb_bob: k1, k2, t1, t2, k3 (all zero: an ideal pinhole)
 
 
@@ -103,6 +104,8 @@ class WorldNode(Node):
         self.stabilised = self.scenario.camera_mount in STABILISED_MOUNTS
         rendered = self.scenario.camera_mode == "rendered"
 
+        # every per-step message is written as CDR bytes (flycam_agent.ros.cdr) and published raw: no message
+        # objects per step (docs/PERFORMANCE.md, section 8)
         stream = ros_io.STREAM_QOS
         self.pub_clock = self.create_publisher(Clock, contract.CLOCK_TOPIC, stream)
         self.pub_truth = self.create_publisher(WorldState, contract.GROUND_TRUTH_TOPIC, stream)
@@ -112,17 +115,21 @@ class WorldNode(Node):
                 "camera": self.create_publisher(Image if rendered else Detection,
                                                 drone_topic(i, contract.IMAGE if rendered else contract.PROJECTION),
                                                 stream),
-                "info": self.create_publisher(CameraInfo, drone_topic(i, contract.CAMERA_INFO), stream),
+                "info": self.create_publisher(CameraInfo, drone_topic(i, contract.CAMERA_INFO),
+                                              ros_io.CAMERA_INFO_QOS),
                 "odom": self.create_publisher(Odometry, drone_topic(i, contract.ODOM), stream),
                 "neighbours": self.create_publisher(NeighbourReadings, drone_topic(i, contract.NEIGHBOURS), stream),
                 "mounting": self.create_publisher(TransformStamped, drone_topic(i, contract.MOUNTING),
                                                   ros_io.LATCHED_QOS),
             }
-            self.create_subscription(Goal, drone_topic(i, contract.GOAL), self._goal_handler(i), stream)
+            self.create_subscription(Goal, drone_topic(i, contract.GOAL), self._goal_handler(i), stream, raw=True)
         self.host = WorldHost(self.world, self, lockstep=self.scenario.lockstep, need_recorder=need_recorder,
                               step_timeout=self.scenario.step_timeout, start_timeout=start_timeout)
-        self.create_subscription(StepAck, contract.STEP_ACK_TOPIC, self._on_ack, stream)
+        self.create_subscription(StepAck, contract.STEP_ACK_TOPIC, self._on_ack, stream, raw=True)
         self.create_subscription(StepAck, contract.READY_TOPIC, self._on_ready, ros_io.LATCHED_QOS)
+        self.frames = {i: (contract.camera_optical_frame(i), contract.odom_frame(i), contract.base_link_frame(i),
+                           f"fc{i}/base_link_enu") for i in self.ids}
+        self._publish_camera_infos()
         if not self.stabilised:
             self._publish_mountings()
         self.ready_timer = ros_io.wall_timer(self, READY_POLL_S, self._check_start)
@@ -155,21 +162,26 @@ class WorldNode(Node):
         return self.count_publishers(drone_topic(agent_id, contract.GOAL))
 
     def publish_observation(self, observation: WorldObservation) -> None:
-        stamp = ros_io.stamp_of_step(observation.step, self.period)
-        self.pub_clock.publish(Clock(clock=stamp))
+        stamp = ns_of_step(observation.step, self.period)
+        self.pub_clock.publish(cdr.encode_clock(stamp))
         for i in self.ids:
             self._publish_agent(observation.agents[i], stamp)
         self.pub_truth.publish(self._truth_msg(observation.ground_truth, stamp))
 
     def publish_image(self, step: int, agent_id: int, image: np.ndarray) -> None:
         size = self.scenario.image_size
-        msg = Image(header=Header(stamp=ros_io.stamp_of_step(step, self.period),
-                                  frame_id=contract.camera_optical_frame(agent_id)),
-                    height=size, width=size, encoding="rgb8", is_bigendian=0, step=3 * size)
-        msg.data = np.ascontiguousarray(image, dtype=np.uint8).tobytes()
-        self.pubs[agent_id]["camera"].publish(msg)
+        pixels = np.ascontiguousarray(image, dtype=np.uint8)
+        self.pubs[agent_id]["camera"].publish(cdr.encode_image(
+            ns_of_step(step, self.period), self.frames[agent_id][0], size, size, "rgb8", 3 * size, pixels.data))
 
     # ------------------------------------------------------------------ start-up
+    def _publish_camera_infos(self) -> None:
+        """Every camera's intrinsics, once (latched; they never change in a simulated run), stamped 0."""
+        stamp = ros_io.stamp_of_step(0, self.period)
+        for i in self.ids:
+            self.pubs[i]["info"].publish(camera_info_msg(stamp, self.frames[i][0], self.scenario.image_size,
+                                                         self.world.focal_px))
+
     def _publish_mountings(self) -> None:
         """A rigid camera's mounting R_c, once (latched)."""
         stamp = ros_io.stamp_of_step(0, self.period)
@@ -184,63 +196,63 @@ class WorldNode(Node):
             self.free_timer = ros_io.wall_timer(self, self.period, self.host.free_tick)
 
     # ------------------------------------------------------------------ inputs
-    def _on_ack(self, msg: StepAck) -> None:
-        self.host.on_ack(str(msg.node), int(msg.step))
+    def _on_ack(self, data: bytes) -> None:
+        try:
+            msg = cdr.decode_step_ack(data)
+        except cdr.CdrError as err:
+            self.host.reject("step acknowledgement", err)
+            return
+        self.host.on_ack(msg.node, msg.step)
 
     def _on_ready(self, msg: StepAck) -> None:
         self.host.on_ready(str(msg.node))
 
-    def _goal_handler(self, agent_id: int) -> Callable[[Goal], None]:
-        def handler(msg: Goal) -> None:
+    def _goal_handler(self, agent_id: int) -> Callable[[bytes], None]:
+        def handler(data: bytes) -> None:
+            what = f"goal of drone {agent_id}"
             try:
-                position = ros_io.finite_vector(msg.position, "goal position")
-                velocity = ros_io.finite_vector(msg.feedforward_velocity, "goal feed-forward velocity")
-                heading = ros_io.finite_vector(msg.heading, "goal heading")
-            except ValueError as err:
-                self.host.reject(f"goal of drone {agent_id} step {msg.step}", err)
+                msg = cdr.decode_goal(data)
+                what = f"goal of drone {agent_id} step {msg.step}"
+                position = ros_io.finite_values(msg.position, "goal position")
+                velocity = ros_io.finite_values(msg.feedforward_velocity, "goal feed-forward velocity")
+                heading = ros_io.finite_values(msg.heading, "goal heading")
+            except ValueError as err:  # CdrError, InputError
+                self.host.reject(what, err)
                 return
-            self.host.on_goal(agent_id, int(msg.agent_id), int(msg.step), position, velocity, heading)
+            self.host.on_goal(agent_id, msg.agent_id, msg.step, position, velocity, heading)
         return handler
 
     # ------------------------------------------------------------------ outputs
-    def _publish_agent(self, seen: AgentObservation, stamp: Time) -> None:
+    def _publish_agent(self, seen: AgentObservation, stamp: int) -> None:
         i = seen.agent_id
         pubs = self.pubs[i]
-        optical = contract.camera_optical_frame(i)
+        optical, odom_frame, base_link, enu_frame = self.frames[i]
         if self.stabilised:  # the gimbal's report of this step comes before the image
-            pubs["mounting"].publish(ros_io.mounting_msg(i, stamp, seen.mounting_quaternion))
+            pubs["mounting"].publish(cdr.encode_transform(stamp, base_link, optical, _NO_TRANSLATION,
+                                                          seen.mounting_quaternion.tolist()))
         if seen.projection is not None:  # projection mode (images come later, through publish_image)
             projection = seen.projection
-            pubs["camera"].publish(Detection(
-                header=Header(stamp=stamp, frame_id=optical), agent_id=i, step=seen.step,
-                status=Detection.DETECTED if projection.detected else Detection.NOT_VISIBLE,
-                u=float(projection.u), v=float(projection.v), pixel_count=projection.pixel_count))
-        pubs["info"].publish(camera_info_msg(stamp, optical, self.scenario.image_size, self.world.focal_px))
-        odom = Odometry(header=Header(stamp=stamp, frame_id=contract.odom_frame(i)),
-                        child_frame_id=contract.base_link_frame(i))
-        odom.pose.pose.position = ros_io.point_msg(seen.odometry.position)
-        odom.pose.pose.orientation = ros_io.quaternion_msg(seen.odometry.orientation)
-        body = quat_to_matrix(seen.odometry.orientation).T  # twist is in the child (body) frame, REP-105
-        odom.twist.twist.linear = ros_io.vector3_msg(body @ seen.odometry.linear_velocity)
-        odom.twist.twist.angular = ros_io.vector3_msg(seen.odometry.angular_velocity)
-        pubs["odom"].publish(odom)
+            pubs["camera"].publish(cdr.encode_detection(
+                stamp, optical, i, seen.step,
+                DetectionStatus.DETECTED if projection.detected else DetectionStatus.NOT_VISIBLE,
+                float(projection.u), float(projection.v), int(projection.pixel_count)))
+        odometry = seen.odometry
+        body = quat_to_matrix(odometry.orientation).T  # twist is in the child (body) frame, REP-105
+        pubs["odom"].publish(cdr.encode_odometry(
+            stamp, odom_frame, base_link, odometry.position.tolist(), odometry.orientation.tolist(),
+            (body @ odometry.linear_velocity).tolist(), odometry.angular_velocity.tolist()))
         ids = sorted(seen.neighbours)
-        pubs["neighbours"].publish(NeighbourReadings(
-            header=Header(stamp=stamp, frame_id=f"fc{i}/base_link_enu"), agent_id=i, step=seen.step,
-            neighbour_ids=ids, relative_positions=[ros_io.vector3_msg(seen.neighbours[j]) for j in ids]))
+        pubs["neighbours"].publish(cdr.encode_neighbours(stamp, enu_frame, i, seen.step, ids,
+                                                         [seen.neighbours[j].tolist() for j in ids]))
 
-    def _truth_msg(self, truth: GroundTruth, stamp: Time) -> WorldState:
-        msg = WorldState(header=Header(stamp=stamp, frame_id=contract.WORLD_FRAME), step=truth.step,
-                         target_position=ros_io.point_msg(truth.target_position),
-                         target_velocity=ros_io.vector3_msg(truth.target_velocity),
-                         agent_ids=list(truth.agent_ids), focal_length_px=float(truth.focal_length_px),
-                         image_width=int(truth.image_width), image_height=int(truth.image_height))
-        msg.drone_poses = [Pose(position=ros_io.point_msg(p), orientation=ros_io.quaternion_msg(q))
-                           for p, q in zip(truth.drone_positions, truth.drone_orientations, strict=True)]
-        msg.drone_velocities = [ros_io.vector3_msg(v) for v in truth.drone_velocities]
-        msg.camera_orientations = [ros_io.quaternion_msg(q) for q in truth.camera_orientations]
-        msg.odom_origins = [ros_io.point_msg(o) for o in truth.odom_origins]
-        return msg
+    def _truth_msg(self, truth: GroundTruth, stamp: int) -> bytes:
+        poses = [(*p.tolist(), *q.tolist()) for p, q in zip(truth.drone_positions, truth.drone_orientations,
+                                                             strict=True)]
+        return cdr.encode_world_state(
+            stamp, contract.WORLD_FRAME, truth.step, truth.target_position.tolist(), truth.target_velocity.tolist(),
+            list(truth.agent_ids), poses, truth.drone_velocities.tolist(), truth.camera_orientations.tolist(),
+            truth.odom_origins.tolist(), float(truth.focal_length_px), int(truth.image_width),
+            int(truth.image_height))
 
 
 def main(args: list[str] | None = None) -> int:
