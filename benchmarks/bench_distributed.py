@@ -10,6 +10,12 @@ line. While the run steps it also reads the CPU time of every process of the run
     python benchmarks/bench_distributed.py                       # N = 6 and 12, LT (200 steps), 3 runs each
     python benchmarks/bench_distributed.py --n 12 --workers 0 1 2 3 --repeats 2
     python benchmarks/bench_distributed.py --startup 10          # N = 12, steps=5, 10 start-ups: p95
+    python benchmarks/bench_distributed.py --reference           # and the reference loop after every run
+
+``--reference`` runs the single-process reference loop (:func:`flycam_tools.reference.run_reference`,
+the same scenario: LT, rendered, N drones, the same steps) right after every distributed run, in a
+process of its own, so that both see the same machine load; the report gives the reference loop's
+steps/s and the ratio of the best distributed run to the best reference run.
 
 Render workers are chosen through ``FLYCAM_RENDER_WORKERS`` (read by the world node when its
 ``render_workers`` parameter is left at -1); ``--workers default`` leaves the machine default.
@@ -44,8 +50,8 @@ DEFAULT_STEPS = 200
 DEFAULT_REPEATS = 3
 STARTUP_STEPS = 5
 STARTUP_CAMERAS = 12
-#: targets of the issue: steps/s for N = 6 and N = 12 (5x and 2.5x real time at 25 Hz)
-TARGETS = {6: 125.0, 12: 62.0}
+#: targets of issue 12: steps/s for N = 6 and N = 12 (2.6x and 1.3x real time at 25 Hz)
+TARGETS = {6: 65.0, 12: 32.0}
 POLL_S = 0.02
 CPU_SAMPLE_S = 0.1
 RUN_TIMEOUT_S = 900.0
@@ -61,10 +67,31 @@ COMPLETE_RE = re.compile(
     r"run complete: (\d+) steps in ([0-9.]+) s \(([0-9.]+) steps/s, ([0-9.]+)x real time\), (\d+) step timeouts"
 )
 PROFILE_RE = re.compile(
-    r"profile, ms per step over \d+ steps: (.*) \(sum ([0-9.]+)\); node thread CPU: (.*) \(sum ([0-9.]+)\); "
-    r"(\d+) render workers"
+    r"profile, ms per step over \d+ steps: (.*) \(sum ([0-9.]+)\); node thread CPU: (.*) \(sum ([0-9.]+)\)"
 )
 WORKERS_RE = re.compile(r"render workers: (\d+)")
+
+
+REFERENCE_SCRIPT = """
+import sys, time
+from flycam_agent.common.scenario import load_scenario
+from flycam_tools.reference import run_reference
+n, steps = int(sys.argv[1]), int(sys.argv[2])
+scenario = load_scenario("lt", overrides={"n_cameras": n, "steps": steps, "camera_mode": "rendered"})
+start = time.perf_counter()
+run_reference(scenario)
+print(steps / (time.perf_counter() - start))
+"""
+
+
+def reference_rate(n: int, steps: int) -> float:
+    """Steps/s of the single-process reference loop on LT, rendered, N drones (a process of its own)."""
+    done = subprocess.run([sys.executable, "-c", REFERENCE_SCRIPT, str(n), str(steps)], capture_output=True,
+                          text=True, timeout=RUN_TIMEOUT_S, check=False)
+    if done.returncode != 0:
+        print(f"reference loop failed: {done.stderr.strip().splitlines()[-1:]}", file=sys.stderr)
+        return math.nan
+    return float(done.stdout.strip().splitlines()[-1])
 
 
 @dataclass
@@ -89,6 +116,7 @@ class RunResult:
     cores_used: float = math.nan
     clean_exit: bool = False
     error: str = ""
+    reference_steps_per_s: float = math.nan
 
 
 def _proc_table() -> dict[int, tuple[int, str, float]]:
@@ -281,6 +309,11 @@ def _report(results: Sequence[RunResult]) -> None:
               f"{_fmt([r.real_time_factor for r in ok], 2):<29} "
               f"{statistics.median([r.ready_s for r in ok]) if ok else math.nan:.2f}"
               + (f"   (target {target:.0f} steps/s)" if target else ""))
+        reference = [r.reference_steps_per_s for r in runs if not math.isnan(r.reference_steps_per_s)]
+        if reference and ok:
+            best = max(r.steps_per_s for r in ok)
+            print(f"      reference loop (same runs' load): {_fmt(reference)} steps/s; best distributed / best "
+                  f"reference = {best / max(reference):.2f}")
         if ok:
             median_run = sorted(ok, key=lambda r: r.steps_per_s)[len(ok) // 2]
             phases = ", ".join(f"{k} {v:.1f} (cpu {median_run.phases_cpu_ms.get(k, math.nan):.1f})"
@@ -310,6 +343,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=pathlib.Path, default=None, help="directory for the runs (default: a temp dir)")
     parser.add_argument("--keep", action="store_true", help="keep every run directory (bags are large)")
     parser.add_argument("--json", type=pathlib.Path, default=None, help="write every run's numbers here")
+    parser.add_argument("--reference", action="store_true",
+                        help="after every run, time the single-process reference loop on the same scenario")
     args = parser.parse_args(argv)
     for workers in args.workers:
         if workers != "default" and not (workers.isdigit()):
@@ -332,12 +367,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     for index, (n, steps, workers) in enumerate(plan):
         out = base / f"run{index:03d}_n{n}_w{workers}"
         result = run_once(n, steps, workers, out)
+        if args.reference and not args.startup:
+            result.reference_steps_per_s = reference_rate(n, steps)
         results.append(result)
         status = (f"{result.steps_per_s:.1f} steps/s, {result.real_time_factor:.2f}x real time, ready after "
                   f"{result.ready_s:.2f} s ({result.launch_to_ready_s:.2f} s from launch), load "
                   f"{result.load_average:.1f}" if result.ok else f"FAILED: {result.error}")
         if result.ok and not result.clean_exit:
             status += f" [stop failed: {result.error}]"
+        if not math.isnan(result.reference_steps_per_s):
+            status += f"; reference loop {result.reference_steps_per_s:.1f} steps/s"
         print(f"[{index + 1}/{len(plan)}] N={n} workers={workers} ({result.render_workers}): {status}", flush=True)
         if not args.keep:
             shutil.rmtree(out, ignore_errors=True)
