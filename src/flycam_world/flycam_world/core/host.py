@@ -17,7 +17,10 @@ that is not silent are in; step k + 1 is published once the recorder has acknowl
 (so the recorder's writing overlaps the physics and rendering). A drone whose goal is missing for
 ``step_timeout`` seconds keeps its last goal and is silent: it is not waited for until its next
 goal arrives. Free-running: :meth:`WorldHost.free_tick` flies and publishes one step per call,
-whatever has arrived (the node calls it at 25 Hz of wall-clock time).
+whatever has arrived (the node calls it at 25 Hz of wall-clock time). A drone whose goal of step k
+is not in when step k is flown keeps its last goal: it is *late* at step k (counted per step and
+drone, :attr:`WorldHost.late_goals`, and summed up in the log at the end of the run); its goal of
+step k, arriving after that, is dropped and counted, not rejected as an error.
 
 Goal checks: a goal must come from its own drone's topic (``agent_id``) and be of the step the
 world is at or the next; anything else is rejected (logged, counted), and the run goes on.
@@ -155,6 +158,9 @@ class WorldHost:
         self.exit_code = EXIT_OK
         self.timeouts = 0
         self.rejected = 0
+        #: free-running: step -> drones whose goal of that step was not in when it was flown
+        self.late_goals: dict[int, tuple[int, ...]] = {}
+        self.late_arrivals = 0  # free-running: goals that came after their step was flown (dropped)
         self.wait_started = clock()
         self.started = 0.0
         self.step_started = 0.0
@@ -208,17 +214,22 @@ class WorldHost:
     # ------------------------------------------------------------------ inputs
     def on_goal(self, topic_agent: int, sender: int, step: int, position: FloatArray, velocity: FloatArray,
                 heading: FloatArray) -> bool:
-        """A goal arrived on drone ``topic_agent``'s topic, sent by ``sender`` for ``step``; False if rejected.
+        """A goal arrived on drone ``topic_agent``'s topic, sent by ``sender`` for ``step``; False if not taken.
 
         Vectors as in :class:`DroneGoal` (odometry frame, ENU axes); a bad goal is logged and counted.
+        Free-running, a good goal of a step already flown is late: dropped and counted
+        (:attr:`late_arrivals`), not logged.
         """
         what = f"goal of drone {topic_agent} step {step}"
         try:
             if sender != topic_agent:
                 raise ValueError(f"sent on drone {topic_agent}'s topic by drone {sender}")
+            goal = DroneGoal(position=position, velocity=velocity, heading=heading)
+            if not self.lockstep and 0 <= step < self.world.step:
+                self.late_arrivals += 1  # free-running: its step is flown; the drone flew its last goal
+                return False
             if step < self.world.step or step > self.world.step + 1:
                 raise ValueError(f"step {step} while the world is at step {self.world.step}")
-            goal = DroneGoal(position=position, velocity=velocity, heading=heading)
         except ValueError as err:
             self.reject(what, err)
             return False
@@ -298,7 +309,12 @@ class WorldHost:
 
     def _fly(self) -> None:
         k = self.world.step
-        self.world.apply(self.goals.pop(k, {}))
+        goals = self.goals.pop(k, {})
+        if not self.lockstep:
+            late = tuple(i for i in self.ids if i not in goals)
+            if late:
+                self.late_goals[k] = late
+        self.world.apply(goals)
         for old in [s for s in self.goals if s < k]:
             del self.goals[old]
         self.profile.steps += 1
@@ -315,6 +331,8 @@ class WorldHost:
                           f"run complete: {steps} steps in {wall:.2f} s ({steps / max(wall, 1e-9):.1f} steps/s, "
                           f"{steps * dk / max(wall, 1e-9):.2f}x real time), {self.timeouts} step timeouts, "
                           f"{self.rejected} rejected messages")
+            if not self.lockstep:
+                self.port.log("info", self.late_summary())
             self.port.log("info", self.profile.summary())
             self.finish(EXIT_OK)
             return
@@ -337,7 +355,32 @@ class WorldHost:
     def _images(self) -> Iterable[tuple[int, NDArray[np.uint8]]]:
         return self.world.images_as_ready()
 
+    def late_summary(self) -> str:
+        """Free-running: one line on the late goals of the run (steps, drone-steps, per drone, which steps)."""
+        flown = self.profile.steps
+        drone_steps = sum(len(late) for late in self.late_goals.values())
+        per_drone = {i: sum(i in late for late in self.late_goals.values()) for i in self.ids}
+        return (f"free-running: late goals at {len(self.late_goals)} of {flown} steps, {drone_steps} of "
+                f"{flown * len(self.ids)} drone-steps ({self.late_arrivals} arrived after their step); per drone "
+                f"{', '.join(f'{i}: {c}' for i, c in per_drone.items())}; steps {_ranges(sorted(self.late_goals))}")
+
     def finish(self, code: int) -> None:
         """End the run with exit code ``code`` (the node stops spinning)."""
         self.finished = True
         self.exit_code = code
+
+
+def _ranges(steps: list[int]) -> str:
+    """Sorted step indices as ranges: [0, 1, 2, 7, 9, 10] -> "0-2, 7, 9-10" ("none" when empty)."""
+    if not steps:
+        return "none"
+    parts: list[str] = []
+    start = previous = steps[0]
+    for step in [*steps[1:], None]:
+        if step is not None and step == previous + 1:
+            previous = step
+            continue
+        parts.append(f"{start}" if start == previous else f"{start}-{previous}")
+        if step is not None:
+            start = previous = step
+    return ", ".join(parts)

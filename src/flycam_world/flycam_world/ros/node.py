@@ -2,8 +2,8 @@
 
 One node for every world (parameter ``backend``: ``pybullet``, the default, or ``kinematic``;
 :mod:`flycam_world.backends`). It owns time (publishes /clock; every node runs with use_sim_time),
-publishes each drone's camera image (or the ideal detector's result), camera info, camera
-mounting (once, latched, for a rigid camera; every step, before the image, for a stabilised
+publishes each drone's camera image (or the ideal detector's result), camera info (once,
+latched), camera mounting (once, latched, for a rigid camera; every step, before the image, for a stabilised
 mount), odometry and neighbour readings, publishes the ground truth for the judge, and hands the
 agents' goals to the world. The handshake, the lockstep and free-running stepping, silent drones
 and duplicate ids are the host's (docs/INTERFACES.md); this node only converts messages.

@@ -1,0 +1,94 @@
+"""WorldHost, the pure world side of the contract, on the kinematic world with a recording port:
+lockstep waits for every goal, free-running flies whatever is in and counts the late goals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from flycam_world.core.host import WorldHost, _ranges
+from flycam_world.core.world import WorldConfig, WorldObservation
+from flycam_world.kinematic.world import KinematicWorld
+
+N = 3
+STEPS = 6
+
+
+class RecordingPort:
+    """A WorldPort that keeps what the host published and logged."""
+
+    def __init__(self) -> None:
+        self.published: list[int] = []
+        self.logs: list[tuple[str, str]] = []
+
+    def publish_observation(self, observation: WorldObservation) -> None:
+        self.published.append(observation.step)
+
+    def publish_image(self, step: int, agent_id: int, image: NDArray[np.uint8]) -> None:
+        raise AssertionError("projection mode publishes no image")
+
+    def goal_publishers(self, agent_id: int) -> int:
+        return 1
+
+    def log(self, level: str, message: str) -> None:
+        self.logs.append((level, message))
+
+
+def _host(lockstep: bool) -> tuple[WorldHost, RecordingPort]:
+    world = KinematicWorld(WorldConfig(n_cameras=N, steps=STEPS, camera_mode="projection"))
+    port = RecordingPort()
+    host = WorldHost(world, port, lockstep=lockstep, need_recorder=False, step_timeout=1.0, start_timeout=5.0)
+    for i in range(1, N + 1):
+        host.on_ready(f"fc{i}")
+    assert host.check_start()
+    return host, port
+
+
+def _goal(host: WorldHost, agent: int, step: int) -> bool:
+    seen = host.world.sense(images=False).agents[agent].odometry
+    return host.on_goal(agent, agent, step, seen.position, np.zeros(3), np.zeros(3))
+
+
+def test_lockstep_flies_a_step_only_when_every_goal_is_in() -> None:
+    host, port = _host(lockstep=True)
+    assert _goal(host, 1, 0) and _goal(host, 2, 0)
+    assert host.world.step == 0 and port.published == [0]
+    assert _goal(host, 3, 0)
+    assert host.world.step == 1 and port.published == [0, 1]
+    assert host.late_goals == {} and host.rejected == 0
+
+
+def test_free_running_counts_late_goals_per_step_and_drone() -> None:
+    host, port = _host(lockstep=False)
+    assert _goal(host, 1, 0) and _goal(host, 2, 0) and _goal(host, 3, 0)
+    host.free_tick()  # step 0: every goal in
+    assert _goal(host, 1, 1)
+    host.free_tick()  # step 1: drones 2 and 3 late
+    assert not _goal(host, 2, 1)  # arrives after step 1 was flown: dropped, not an error
+    assert host.late_arrivals == 1 and host.rejected == 0
+    assert not any(level == "error" for level, _ in port.logs)
+    for _ in range(STEPS - 2):
+        host.free_tick()  # steps 2..5: nobody answers
+    assert host.finished and port.published == list(range(STEPS))
+    assert host.late_goals == {1: (2, 3), 2: (1, 2, 3), 3: (1, 2, 3), 4: (1, 2, 3), 5: (1, 2, 3)}
+    summary = [message for _, message in port.logs if message.startswith("free-running: late goals")]
+    assert summary == ["free-running: late goals at 5 of 6 steps, 14 of 18 drone-steps (1 arrived after their "
+                       "step); per drone 1: 4, 2: 5, 3: 5; steps 1-5"]
+
+
+def test_free_running_still_rejects_bad_goals() -> None:
+    host, port = _host(lockstep=False)
+    host.free_tick()
+    nan = np.array([np.nan, 0.0, 0.0])
+    assert not host.on_goal(1, 1, 0, nan, np.zeros(3), np.zeros(3))  # late, but bad: an error, not late
+    assert not host.on_goal(2, 3, 1, np.zeros(3), np.zeros(3), np.zeros(3))  # wrong sender
+    assert host.rejected == 2 and host.late_arrivals == 0
+    assert sum(level == "error" for level, _ in port.logs) == 2
+
+
+@pytest.mark.parametrize(("steps", "text"), [
+    ([], "none"), ([4], "4"), ([0, 1, 2, 7, 9, 10], "0-2, 7, 9-10"), ([3, 5], "3, 5"),
+])
+def test_step_ranges(steps: list[int], text: str) -> None:
+    assert _ranges(steps) == text
