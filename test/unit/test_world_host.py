@@ -1,5 +1,6 @@
 """WorldHost, the pure world side of the contract, on the kinematic world with a recording port:
-lockstep waits for every goal, free-running flies whatever is in and counts the late goals."""
+lockstep waits for every goal, free-running flies whatever is in, counts the late goals and flies a
+late goal moved on from its own step; and how a world flies a kept goal (kept_goal)."""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ import pytest
 from numpy.typing import NDArray
 
 from flycam_world.core.host import WorldHost, _ranges
-from flycam_world.core.world import WorldConfig, WorldObservation
+from flycam_world.core.world import GOAL_EXTRAPOLATION_LIMIT_S, DroneGoal, WorldConfig, WorldObservation, kept_goal
 from flycam_world.kinematic.world import KinematicWorld
 
 N = 3
 STEPS = 6
+DK = 0.04
 
 
 class RecordingPort:
@@ -92,3 +94,44 @@ def test_free_running_still_rejects_bad_goals() -> None:
 ])
 def test_step_ranges(steps: list[int], text: str) -> None:
     assert _ranges(steps) == text
+
+
+def test_a_late_goal_is_flown_at_the_next_step_moved_on_from_its_own_step() -> None:
+    host, _port = _host(lockstep=False)
+    host.free_tick()  # step 0: nobody answered, every drone flies its start goal
+    position, velocity = np.array([0.5, 0.2, 0.1]), np.array([3.0, -1.0, 0.0])
+    late = host.on_goal(1, 1, 0, position, velocity, np.array([1.0, 0.0, 0.0]))  # step 0's goal, after step 0
+    assert not late and host.late_arrivals == 1
+    assert _goal(host, 2, 1)  # drone 2 is on time for step 1
+    host.free_tick()  # step 1: drone 1 flies its step-0 goal, one step on
+    assert host.late_goals[1] == (1, 3)
+    world = host.world
+    seen = world.sense(images=False).agents[1].odometry  # the kinematic world (lag 0) lands on the goal
+    np.testing.assert_allclose(seen.position, position + velocity * DK, atol=1e-12)
+
+
+def test_a_kept_goal_moves_on_along_its_velocity_then_holds() -> None:
+    goal = DroneGoal(position=np.array([1.0, 2.0, 0.0]), velocity=np.array([4.0, 0.0, -1.0]),
+                     heading=np.array([0.0, 1.0, 0.0]))
+    assert kept_goal(goal, 0, DK) is goal
+    three = kept_goal(goal, 3, DK)
+    np.testing.assert_allclose(three.position, [1.0 + 4.0 * 3 * DK, 2.0, -3 * DK])
+    np.testing.assert_array_equal(three.velocity, goal.velocity)
+    limit = int(GOAL_EXTRAPOLATION_LIMIT_S / DK + 1e-9)
+    for age in (limit, limit + 40):
+        held = kept_goal(goal, age, DK)
+        np.testing.assert_allclose(held.position, [1.0 + 4.0 * limit * DK, 2.0, -limit * DK])
+        np.testing.assert_array_equal(held.velocity, np.zeros(3))
+        np.testing.assert_array_equal(held.heading, goal.heading)
+
+
+def test_a_world_flies_a_kept_goal_on_and_rejects_a_goal_step_from_the_future() -> None:
+    world = KinematicWorld(WorldConfig(n_cameras=N, steps=40, camera_mode="projection"))
+    position, velocity = np.array([0.3, 0.0, 0.0]), np.array([2.0, 1.0, 0.0])
+    world.apply({1: DroneGoal(position=position, velocity=velocity, heading=np.array([1.0, 0.0, 0.0]))})
+    for age in range(1, 30):
+        world.apply({})
+        expected = kept_goal(world.goal(1), age, DK).position
+        np.testing.assert_allclose(world.sense(images=False).agents[1].odometry.position, expected, atol=1e-12)
+    with pytest.raises(ValueError, match="goal step 99"):
+        world.apply({1: world.goal(1)}, goal_steps={1: 99})

@@ -18,9 +18,12 @@ that is not silent are in; step k + 1 is published once the recorder has acknowl
 ``step_timeout`` seconds keeps its last goal and is silent: it is not waited for until its next
 goal arrives. Free-running: :meth:`WorldHost.free_tick` flies and publishes one step per call,
 whatever has arrived (the node calls it at 25 Hz of wall-clock time). A drone whose goal of step k
-is not in when step k is flown keeps its last goal: it is *late* at step k (counted per step and
-drone, :attr:`WorldHost.late_goals`, and summed up in the log at the end of the run); its goal of
-step k, arriving after that, is dropped and counted, not rejected as an error.
+is not in when step k is flown is *late* at step k (counted per step and drone,
+:attr:`WorldHost.late_goals`, and summed up in the log at the end of the run). It flies the
+freshest goal it has, as a flight controller takes the latest setpoint: a goal of an earlier step
+that arrived after its own step was flown (counted, :attr:`WorldHost.late_arrivals`, not an
+error), else its last goal; the world moves either on from its own step
+(:func:`~flycam_world.core.world.kept_goal`).
 
 Goal checks: a goal must come from its own drone's topic (``agent_id``) and be of the step the
 world is at or the next; anything else is rejected (logged, counted), and the run goes on.
@@ -160,7 +163,9 @@ class WorldHost:
         self.rejected = 0
         #: free-running: step -> drones whose goal of that step was not in when it was flown
         self.late_goals: dict[int, tuple[int, ...]] = {}
-        self.late_arrivals = 0  # free-running: goals that came after their step was flown (dropped)
+        self.late_arrivals = 0  # free-running: goals that came after their step was flown
+        self._late_goal: dict[int, tuple[int, DroneGoal]] = {}  # free-running: freshest late goal per drone
+        self._flown_step: dict[int, int] = {}  # the step of the goal each drone flew last
         self.wait_started = clock()
         self.started = 0.0
         self.step_started = 0.0
@@ -217,8 +222,8 @@ class WorldHost:
         """A goal arrived on drone ``topic_agent``'s topic, sent by ``sender`` for ``step``; False if not taken.
 
         Vectors as in :class:`DroneGoal` (odometry frame, ENU axes); a bad goal is logged and counted.
-        Free-running, a good goal of a step already flown is late: dropped and counted
-        (:attr:`late_arrivals`), not logged.
+        Free-running, a good goal of a step already flown is late: counted (:attr:`late_arrivals`), not
+        logged, and flown at the next step if nothing fresher comes.
         """
         what = f"goal of drone {topic_agent} step {step}"
         try:
@@ -226,7 +231,9 @@ class WorldHost:
                 raise ValueError(f"sent on drone {topic_agent}'s topic by drone {sender}")
             goal = DroneGoal(position=position, velocity=velocity, heading=heading)
             if not self.lockstep and 0 <= step < self.world.step:
-                self.late_arrivals += 1  # free-running: its step is flown; the drone flew its last goal
+                self.late_arrivals += 1  # free-running: its step is flown; the freshest goal counts
+                if step > self._late_goal.get(topic_agent, (-1, goal))[0]:
+                    self._late_goal[topic_agent] = (step, goal)
                 return False
             if step < self.world.step or step > self.world.step + 1:
                 raise ValueError(f"step {step} while the world is at step {self.world.step}")
@@ -310,11 +317,19 @@ class WorldHost:
     def _fly(self) -> None:
         k = self.world.step
         goals = self.goals.pop(k, {})
+        goal_steps: dict[int, int] = {}
         if not self.lockstep:
             late = tuple(i for i in self.ids if i not in goals)
             if late:
                 self.late_goals[k] = late
-        self.world.apply(goals)
+            for i in late:  # fly the freshest late goal, if it is newer than the one flown
+                entry = self._late_goal.pop(i, None)
+                if entry is not None and entry[0] > self._flown_step.get(i, -1):
+                    goal_steps[i], goals[i] = entry
+            self._late_goal.clear()
+            for i in goals:
+                self._flown_step[i] = goal_steps.get(i, k)
+        self.world.apply(goals, goal_steps=goal_steps or None)
         for old in [s for s in self.goals if s < k]:
             del self.goals[old]
         self.profile.steps += 1

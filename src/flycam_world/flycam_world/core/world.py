@@ -14,8 +14,12 @@ Time: the world is at step k (t = k dk). :meth:`WorldBase.sense` reports step k;
 :meth:`WorldBase.apply` takes the goals, flies dk, moves the target to its position of step k + 1
 and advances k. Goals (:class:`DroneGoal`) are in each drone's odometry frame (origin at take-off,
 ENU axes); the world adds the take-off point. A drone without a goal in a call keeps its last goal
-(unchanged, not extrapolated). Before the first goal, each drone's goal is "continue at the start
-velocity": position ``v(0) dk``, velocity v(0), heading its take-off heading.
+the way a flight controller keeps a trajectory setpoint (:func:`kept_goal`): a goal given for step j
+and flown at step k > j is moved on along its feed-forward velocity, ``x_g + v (k - j) dk``, for at
+most :data:`GOAL_EXTRAPOLATION_LIMIT_S`; after that the drone holds the point reached (velocity 0,
+same heading). A goal may be given late (``apply(..., goal_steps=...)``, free-running mode): it is
+moved on from its own step. Before the first goal, each drone's goal is "continue at the start
+velocity": position ``v(0) dk``, velocity v(0), heading its take-off heading, given for step 0.
 
 Pure numpy (+ OpenCV through the ideal detector): no pybullet, no rclpy, no message types.
 """
@@ -49,9 +53,16 @@ __all__ = [
     "WorldConfig",
     "WorldModel",
     "WorldObservation",
+    "GOAL_EXTRAPOLATION_LIMIT_S",
     "formation_positions",
+    "kept_goal",
     "takeoff_yaw",
 ]
+
+#: [s] how long a drone without a new goal flies its last one on along the feed-forward velocity
+#: before it holds position (a flight controller's setpoint timeout; PX4 and ArduPilot default to
+#: 0.5-1 s before an offboard failsafe)
+GOAL_EXTRAPOLATION_LIMIT_S = 0.5
 
 #: tolerance [s] between config.control_period and the trajectory's sample spacing
 _PERIOD_TOLERANCE_S = 1e-9
@@ -239,6 +250,25 @@ def takeoff_yaw(mode: str, start: FloatArray, start_velocity: FloatArray) -> flo
     return math.atan2(float(start_velocity[1]), float(start_velocity[0]))
 
 
+def kept_goal(goal: DroneGoal, age_steps: int, control_period: float) -> DroneGoal:
+    """The goal a drone flies ``age_steps`` steps after the step ``goal`` was given for.
+
+    0 steps: ``goal`` itself. Later: the goal moved on along its feed-forward velocity v,
+    ``x_g + v age dk`` with velocity v, as a flight controller keeps a trajectory setpoint; from
+    :data:`GOAL_EXTRAPOLATION_LIMIT_S` on, the point reached then, held (velocity 0), same heading.
+    (Holding the stale ``x_g`` while feeding v forward pulls the drone back by v dk more at every
+    step: measured in a free-running T1 run, drones tipped over and fell after 14 steps with late
+    goals at a turn; docs/DESIGN.md, "Goals".)
+    """
+    if age_steps <= 0:
+        return goal
+    limit = math.floor(GOAL_EXTRAPOLATION_LIMIT_S / control_period + 1e-9)
+    moved = min(age_steps, limit)
+    velocity = goal.velocity if age_steps < limit else np.zeros(3)
+    return DroneGoal(position=goal.position + goal.velocity * (moved * control_period), velocity=velocity,
+                     heading=goal.heading)
+
+
 def formation_positions(n: int, radius: float, altitude: float) -> FloatArray:
     """Eq. 11: (N, 3) start positions [m], world frame; row i-1 is drone i."""
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
@@ -272,7 +302,7 @@ class WorldModel(Protocol):
 
     def images_as_ready(self) -> Iterator[tuple[int, NDArray[np.uint8]]]: ...
 
-    def apply(self, goals: Mapping[int, DroneGoal]) -> None: ...
+    def apply(self, goals: Mapping[int, DroneGoal], *, goal_steps: Mapping[int, int] | None = None) -> None: ...
 
     def ground_truth(self) -> GroundTruth: ...
 
@@ -326,6 +356,7 @@ class WorldBase(ABC):
             self.camera_mountings: dict[int, FloatArray] = {}  # R_c(0), optical to body
             self.camera_mounting_quaternions: dict[int, FloatArray] = {}  # (x, y, z, w) of R_c(0)
             self._goals: dict[int, DroneGoal] = {}
+            self._goal_steps: dict[int, int] = {}  # the step each goal was given for
             for i, start in zip(self.agent_ids, starts, strict=True):
                 yaw = takeoff_yaw(config.takeoff_yaw, start, start_velocity)
                 state = self._create_drone(i, start, yaw, start_velocity)
@@ -338,6 +369,7 @@ class WorldBase(ABC):
                     position=start_velocity * config.control_period, velocity=start_velocity,
                     heading=state.rotation[:, 0],
                 )
+                self._goal_steps[i] = 0
             self._noise = SensorNoise(
                 config.seed, self.neighbour_map, proximity_std=config.proximity_noise,
                 drift_std=config.odometry_drift, control_period=config.control_period,
@@ -555,11 +587,13 @@ class WorldBase(ABC):
         return observation
 
     # ------------------------------------------------------------------ stepping
-    def apply(self, goals: Mapping[int, DroneGoal]) -> None:
+    def apply(self, goals: Mapping[int, DroneGoal], *, goal_steps: Mapping[int, int] | None = None) -> None:
         """Fly one control step towards ``goals`` (odometry frames), move the target, advance k.
 
-        Drones missing from ``goals`` keep their last goal. Raises ``ValueError`` for unknown
-        agent ids or goals that are not :class:`DroneGoal`, and ``RuntimeError`` once :attr:`done`.
+        ``goal_steps``: the step each goal was given for, when that is not the current step (a late
+        goal, free-running mode; at most the current step). Drones missing from ``goals`` keep their
+        last goal (:func:`kept_goal`). Raises ``ValueError`` for unknown agent ids, goals that are not
+        :class:`DroneGoal` or a goal step after the current one, and ``RuntimeError`` once :attr:`done`.
         """
         self._require_open()
         name = type(self).__name__
@@ -571,8 +605,16 @@ class WorldBase(ABC):
         for i, goal in goals.items():
             if not isinstance(goal, DroneGoal):
                 raise ValueError(f"{name}.apply: goal of agent {i} must be a DroneGoal, got {type(goal).__name__}")
+        given = dict.fromkeys(goals, self._step)
+        for i, step in (goal_steps or {}).items():
+            if i not in goals or not 0 <= step <= self._step:
+                raise ValueError(f"{name}.apply: goal step {step} of agent {i} is not that of a goal given "
+                                 f"(at most the current step {self._step})")
+            given[i] = step
         self._goals.update(goals)
-        self._fly(self._goals)
+        self._goal_steps.update(given)
+        self._fly({i: kept_goal(goal, self._step - self._goal_steps[i], self.config.control_period)
+                   for i, goal in self._goals.items()})
         self._step += 1
         self._noise.advance()
         self._cache = {}
