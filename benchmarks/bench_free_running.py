@@ -88,7 +88,8 @@ def free_run(preset: str, n: int, out: pathlib.Path) -> tuple[dict[str, Any], st
     """One distributed free-running run; its summary.json and the world log."""
     command = [str(RUN_FORMATION), "--scenario", preset, "--n", str(n), "--free-running", "--out", str(out)]
     done = subprocess.run(command, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False)
-    world_log = (out / "logs" / "world.log").read_text(encoding="utf-8") if (out / "logs" / "world.log").exists() else ""
+    log_path = out / "logs" / "world.log"
+    world_log = log_path.read_text(encoding="utf-8") if log_path.exists() else ""
     if done.returncode != 0:
         tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
         raise RuntimeError(f"{preset} N={n}: run_formation.sh exit {done.returncode}: {tail}")
@@ -124,9 +125,12 @@ def report(runs: Sequence[FreeRun]) -> None:
           f"{'free steps/s':>12} {'late steps':>10} {'late drone-steps':>17} {'load':>5}  first late steps")
     for r in runs:
         share = 100.0 * r.late_drone_steps / max(r.drone_steps, 1)
-        ranges = r.late_ranges if len(r.late_ranges) <= FIRST_LATE_SHOWN else r.late_ranges[:FIRST_LATE_SHOWN] + " ..."
+        ranges = r.late_ranges
+        if len(ranges) > FIRST_LATE_SHOWN:
+            ranges = ranges[:FIRST_LATE_SHOWN] + " ..."
         print(f"{r.preset.upper()} N={r.n:<3} {r.steps:>5} {_ratio(r.lockstep):>27} {_ratio(r.free):>23} "
-              f"{r.steps_per_s:>12.1f} {r.late_steps:>10} {r.late_drone_steps:>8} ({share:4.1f} %) {r.load:>5.1f}  {ranges}")
+              f"{r.steps_per_s:>12.1f} {r.late_steps:>10} {r.late_drone_steps:>8} ({share:4.1f} %) "
+              f"{r.load:>5.1f}  {ranges}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -163,10 +167,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print()
     report(runs)
     if args.json is not None:
-        args.json.write_text(json.dumps([{k: v for k, v in vars(r).items() if k not in ("lockstep", "free")}
-                                         | {"lockstep_view": [r.lockstep["view_ratio_mean"], r.lockstep["view_ratio_min"]],
-                                            "free_view": [r.free["view_ratio_mean"], r.free["view_ratio_min"]]}
-                                         for r in runs], indent=1) + "\n", encoding="utf-8")
+        rows = [{k: v for k, v in vars(r).items() if k not in ("lockstep", "free")}
+                | {"lockstep_view": [r.lockstep["view_ratio_mean"], r.lockstep["view_ratio_min"]],
+                   "free_view": [r.free["view_ratio_mean"], r.free["view_ratio_min"]]}
+                for r in runs]
+        args.json.write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
     return 0
 
 

@@ -4,7 +4,8 @@ Subscribes with raw CDR (``raw=True``) and a deep reliable queue to every topic 
 contract (docs/INTERFACES.md) for the scenario's N, camera mode and camera mount, and writes the
 bytes unchanged with rosbags. Messages are grouped by step (from their header stamp): when all
 ``7 N + 2`` messages of step k are in (``8 N + 2`` with a stabilised camera mount, whose
-``camera/mounting`` comes every step; the camera info is latched and written once per drone), they are written in a fixed topic order with their sim-time stamp as
+``camera/mounting`` comes every step; the camera info is latched and written once per drone),
+they are written in a fixed topic order with their sim-time stamp as
 record time, and ``/flycam/step_ack`` tells the world it may go on. So the lockstep never
 outruns the recorder, and the same run gives the same bag, byte for byte.
 

@@ -46,6 +46,7 @@ from flycam_world.core.silhouette import TargetSilhouette, ideal_detection
 from flycam_world.core.trajectories import CONTROL_PERIOD_S, Trajectory, load_trajectory
 
 __all__ = [
+    "GOAL_EXTRAPOLATION_LIMIT_S",
     "AgentObservation",
     "DroneGoal",
     "GroundTruth",
@@ -53,7 +54,6 @@ __all__ = [
     "WorldConfig",
     "WorldModel",
     "WorldObservation",
-    "GOAL_EXTRAPOLATION_LIMIT_S",
     "formation_positions",
     "kept_goal",
     "takeoff_yaw",
