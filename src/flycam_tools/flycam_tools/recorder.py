@@ -190,10 +190,14 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording {len(self.topics)} topics into {output}")
 
     def _check_ready(self) -> None:
-        """Ready once every per-step topic has its publisher (world or agent) matched."""
+        """Ready once every per-step topic has its publisher (world or agent) matched by our subscription
+        (the reader's own match, not only the graph's list)."""
         if self.ready_sent:
             return
         if any(self.count_publishers(t.name) < 1 for t in self.per_step):
+            return
+        if any(sub.get_publisher_count() < 1
+               for topic, sub in zip(self.topics, self.subscriptions_made, strict=True) if topic.per_step):
             return
         self.pub_ready.publish(StepAck(node=contract.RECORDER_NODE, step=0, message_count=0))
         self.ready_sent = True

@@ -151,6 +151,12 @@ class AgentNode(Node):
         for pub in (self.pub_predicted, self.pub_consensus):
             if pub.get_subscription_count() < needed:
                 missing.append(f"{needed} neighbour subscribers of {pub.topic_name}")
+        # every subscriber the graph knows (the world, the recorder) matched by our own writers too: a
+        # reader that the graph lists but the writer has not matched yet would miss this step's outputs
+        for pub in (self.pub_predicted, self.pub_consensus, self.pub_detection, self.pub_goal):
+            known = self.count_subscribers(pub.topic_name)
+            if pub.get_subscription_count() < known:
+                missing.append(f"{known} matched subscribers of {pub.topic_name}")
         return missing
 
     def _check_ready(self) -> None:
