@@ -85,7 +85,8 @@ def test_agent_rejects_bad_messages_and_keeps_working(tmp_path: pathlib.Path, ro
         assert all(p.get_subscription_count() >= 1 for p in publishers), "agent did not subscribe"
         mounting = TransformStamped()
         q = matrix_to_quat(look_at_optical(np.zeros(3), np.array([1.0, 0.0, -1.0])))
-        mounting.transform.rotation = ros_io.quaternion_msg(q)
+        mounting.transform.rotation.x, mounting.transform.rotation.y, mounting.transform.rotation.z, \
+            mounting.transform.rotation.w = (float(c) for c in q)
         pub_mount.publish(mounting)
         # the bad inputs
         pub_image.publish(_image(encoding="bgr8"))

@@ -56,7 +56,7 @@ from sensor_msgs.msg import CameraInfo, Image
 import flycam_tools
 from flycam_agent.common.contract import STABILISED_MOUNTS
 from flycam_agent.common.scenario import Scenario, ScenarioError, load_scenario, scenario_to_yaml
-from flycam_agent.ros import ros_io
+from flycam_agent.ros import cdr, ros_io
 from flycam_agent.ros.ros_io import drone_topic
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare
 from flycam_tools.bag import (
@@ -72,7 +72,6 @@ from flycam_tools.bag import (
 from flycam_tools.compare import Difference, first_difference, format_value
 from flycam_tools.errors import ReplayError
 from flycam_tools.outputs import beside_bag
-from flycam_tools.recorder import stamp_ns_of_cdr
 
 __all__ = [
     "AGENT_OUTPUTS",
@@ -341,7 +340,7 @@ class _OpenLoop:
 
     def _output_handler(self, agent_id: int, suffix: str) -> Callable[[bytes], None]:
         def handler(data: bytes) -> None:
-            step = round(stamp_ns_of_cdr(data) / self.period_ns)
+            step = round(cdr.stamp_ns(data, suffix) / self.period_ns)
             self.received[(agent_id, suffix)].setdefault(step, bytes(data))
         return handler
 

@@ -34,7 +34,6 @@ itself: one /flycam/step_ack per complete step and the scene (/tf, /tf_static, /
 from __future__ import annotations
 
 import signal
-import struct
 import sys
 import time
 from collections.abc import Callable
@@ -84,10 +83,8 @@ from flycam_world.core.trajectories import load_trajectory
 
 __all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
 
-CDR_HEADER = 4  # encapsulation bytes before the message
 SILENCE_FACTOR = 2.0  # x share_timeout: when the recorder stops waiting for a drone's messages
 AGENT_SUFFIXES = (ros_io.PREDICTED, ros_io.CONSENSUS, ros_io.DETECTION, ros_io.GOAL)  # what an agent publishes
-STAMP = struct.Struct("<iI")  # builtin_interfaces/Time (sec int32, nanosec uint32), CDR little endian
 
 
 @dataclass(frozen=True)
@@ -126,14 +123,6 @@ def run_topics(scenario: Scenario) -> list[RecordedTopic]:
             topics.append(RecordedTopic(ros_io.drone_topic(i, ros_io.MOUNTING), TransformStamped,
                                         _msgtype(TransformStamped), per_step=False))
     return topics
-
-
-def stamp_ns_of_cdr(data: bytes) -> int:
-    """Sim time [ns] of a CDR message whose first field is a Header (or a Time, as in Clock)."""
-    if len(data) < CDR_HEADER + STAMP.size or data[1] != 1:
-        raise ValueError("not a little-endian CDR message with a leading stamp")
-    sec, nanosec = STAMP.unpack_from(data, CDR_HEADER)
-    return sec * 1_000_000_000 + nanosec
 
 
 class RecorderNode(Node):
@@ -207,7 +196,7 @@ class RecorderNode(Node):
     def _handler(self, topic: RecordedTopic) -> Callable[[bytes], None]:
         def handler(data: bytes) -> None:
             self.counts[topic.name] += 1
-            stamp = stamp_ns_of_cdr(data)
+            stamp = cdr.stamp_ns(data, topic.name)
             if not topic.per_step:
                 self.latched_pending.setdefault(topic.name, []).append(bytes(data))
                 if self.latched_written or len(self.latched_pending) == len(self.latched_topics):
@@ -261,7 +250,7 @@ class RecorderNode(Node):
         """Write the latched messages held so far, in topic order (a rigid mounting also as /tf_static)."""
         for topic in self.latched_topics:
             for data in self.latched_pending.pop(topic.name, []):
-                stamp = stamp_ns_of_cdr(data)
+                stamp = cdr.stamp_ns(data, topic.name)
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
                 if topic.msg_class is TransformStamped:  # a rigid camera's mounting: a static transform
                     self._write_scene_message(TF_STATIC_TOPIC, tf_message(self.writer.typestore, [

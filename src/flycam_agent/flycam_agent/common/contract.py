@@ -61,6 +61,7 @@ __all__ = [
     "ShareKind",
     "agent_id_from_namespace",
     "agent_of_topic",
+    "base_link_enu_frame",
     "base_link_frame",
     "camera_optical_frame",
     "drone_namespace",
@@ -251,6 +252,11 @@ def base_link_frame(agent_id: int) -> str:
 def camera_optical_frame(agent_id: int) -> str:
     """``fc<i>/camera_optical``: x right, y down, z along the optical axis."""
     return f"fc{int(agent_id)}/camera_optical"
+
+
+def base_link_enu_frame(agent_id: int) -> str:
+    """``fc<i>/base_link_enu``: at the drone, ENU axes (the frame of its neighbour readings)."""
+    return f"fc{int(agent_id)}/base_link_enu"
 
 
 # ----------------------------------------------------------------------------------------------- graph

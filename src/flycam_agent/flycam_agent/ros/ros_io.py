@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Quaternion, TransformStamped, Vector3
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -41,7 +40,6 @@ from flycam_agent.common.contract import (  # the names every node uses, from th
     drone_namespace,
     drone_topic,
     ns_of_step,
-    step_of_ns,
 )
 from flycam_agent.common.geometry import FloatArray
 from flycam_agent.common.scenario import Scenario, ScenarioError, from_mapping
@@ -70,15 +68,9 @@ __all__ = [
     "drone_namespace",
     "drone_topic",
     "finite_values",
-    "finite_vector",
     "log",
-    "mounting_msg",
-    "point_msg",
-    "quaternion_msg",
     "spin",
     "stamp_of_step",
-    "step_of_stamp",
-    "vector3_msg",
     "wall_timer",
 ]
 
@@ -150,26 +142,6 @@ def stamp_of_step(step: int, control_period: float) -> Time:
     return Time(sec=nanoseconds // NS_PER_S, nanosec=nanoseconds % NS_PER_S)
 
 
-def step_of_stamp(stamp: Time, control_period: float) -> int:
-    """Step index of a stamp made by :func:`stamp_of_step`."""
-    return step_of_ns(stamp.sec * NS_PER_S + stamp.nanosec, control_period)
-
-
-def vector3_msg(values: FloatArray | Sequence[float]) -> Vector3:
-    x, y, z = (float(v) for v in values)
-    return Vector3(x=x, y=y, z=z)
-
-
-def point_msg(values: FloatArray | Sequence[float]) -> Point:
-    x, y, z = (float(v) for v in values)
-    return Point(x=x, y=y, z=z)
-
-
-def quaternion_msg(q_xyzw: FloatArray | Sequence[float]) -> Quaternion:
-    x, y, z, w = (float(v) for v in q_xyzw)
-    return Quaternion(x=x, y=y, z=z, w=w)
-
-
 def log(node: Node, level: str, message: str) -> None:
     """Log one line through the node's ROS logger at ``level`` ("error", "warning" or anything else: info).
 
@@ -182,25 +154,6 @@ def log(node: Node, level: str, message: str) -> None:
         logger.warning(message)
     else:
         logger.info(message)
-
-
-def mounting_msg(agent_id: int, stamp: Time, q_xyzw: FloatArray | Sequence[float]) -> TransformStamped:
-    """``camera/mounting`` of drone ``agent_id``: the transform fc<i>/base_link -> fc<i>/camera_optical.
-
-    ``q_xyzw`` is R_bc (optical to body) as a quaternion (x, y, z, w); the camera centre is the body
-    origin, so the translation is zero. ``stamp`` is the step's sim time (step 0 for a rigid mount).
-    """
-    msg = TransformStamped()
-    msg.header.stamp = stamp
-    msg.header.frame_id = f"fc{agent_id}/base_link"
-    msg.child_frame_id = f"fc{agent_id}/camera_optical"
-    msg.transform.rotation = quaternion_msg(q_xyzw)
-    return msg
-
-
-def finite_vector(msg: Any, what: str, fields: str = "xyz") -> FloatArray:
-    """numpy array of a Vector3/Point/Quaternion message; :class:`InputError` on NaN or inf."""
-    return finite_values([float(getattr(msg, name)) for name in fields], what)
 
 
 def finite_values(values: Sequence[float], what: str) -> FloatArray:

@@ -128,7 +128,7 @@ class WorldNode(Node):
         self.create_subscription(StepAck, contract.STEP_ACK_TOPIC, self._on_ack, stream, raw=True)
         self.create_subscription(StepAck, contract.READY_TOPIC, self._on_ready, ros_io.LATCHED_QOS)
         self.frames = {i: (contract.camera_optical_frame(i), contract.odom_frame(i), contract.base_link_frame(i),
-                           f"fc{i}/base_link_enu") for i in self.ids}
+                           contract.base_link_enu_frame(i)) for i in self.ids}
         self._publish_camera_infos()
         if not self.stabilised:
             self._publish_mountings()
@@ -183,10 +183,16 @@ class WorldNode(Node):
                                                          self.world.focal_px))
 
     def _publish_mountings(self) -> None:
-        """A rigid camera's mounting R_c, once (latched)."""
-        stamp = ros_io.stamp_of_step(0, self.period)
+        """A rigid camera's mounting R_c, once (latched), stamped 0."""
         for i in self.ids:
-            self.pubs[i]["mounting"].publish(ros_io.mounting_msg(i, stamp, self.world.camera_mounting_quaternions[i]))
+            self._publish_mounting(i, 0, self.world.camera_mounting_quaternions[i])
+
+    def _publish_mounting(self, agent_id: int, stamp: int, q_xyzw: np.ndarray) -> None:
+        """``camera/mounting``: base_link -> camera_optical, R_bc as (x, y, z, w), no translation (the camera
+        centre is the body origin); ``stamp`` [ns] of the step."""
+        optical, _odom, base_link, _enu = self.frames[agent_id]
+        self.pubs[agent_id]["mounting"].publish(cdr.encode_transform(stamp, base_link, optical, _NO_TRANSLATION,
+                                                                     q_xyzw.tolist()))
 
     def _check_start(self) -> None:
         started = self.host.check_start()
@@ -228,8 +234,7 @@ class WorldNode(Node):
         pubs = self.pubs[i]
         optical, odom_frame, base_link, enu_frame = self.frames[i]
         if self.stabilised:  # the gimbal's report of this step comes before the image
-            pubs["mounting"].publish(cdr.encode_transform(stamp, base_link, optical, _NO_TRANSLATION,
-                                                          seen.mounting_quaternion.tolist()))
+            self._publish_mounting(i, stamp, seen.mounting_quaternion)
         if seen.projection is not None:  # projection mode (images come later, through publish_image)
             projection = seen.projection
             pubs["camera"].publish(cdr.encode_detection(
