@@ -72,7 +72,8 @@ def image_to_array(msg: Image | cdr.ImageFields, expected_size: int) -> np.ndarr
     if msg.step != msg.width * 3 or len(msg.data) != msg.height * msg.step:
         raise InputError(f"image data is {len(msg.data)} bytes with row step {msg.step}, expected "
                          f"{msg.height * msg.width * 3} bytes with row step {msg.width * 3}")
-    return np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(msg.height, msg.width, 3)
+    # a read-only view of the bytes the decoder (or rclpy's array) already holds: no second copy
+    return np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.width, 3)
 
 
 class AgentNode(Node):
@@ -210,12 +211,13 @@ class AgentNode(Node):
         what = "image"
         try:
             msg = cdr.decode_image(data)
-            what = f"image of step {step_of_ns(msg.stamp_ns, self.period)}"
+            step = step_of_ns(msg.stamp_ns, self.period)
+            what = f"image of step {step}"
             image = image_to_array(msg, self.config.image_size)
         except ValueError as err:  # CdrError, InputError
             self.scheduler.reject(what, str(err))
             return
-        self.scheduler.on_image(step_of_ns(msg.stamp_ns, self.period), image)
+        self.scheduler.on_image(step, image)
         self._flush()
 
     def _on_projection(self, data: bytes) -> None:
