@@ -135,3 +135,15 @@ def test_a_world_flies_a_kept_goal_on_and_rejects_a_goal_step_from_the_future() 
         np.testing.assert_allclose(world.sense(images=False).agents[1].odometry.position, expected, atol=1e-12)
     with pytest.raises(ValueError, match="goal step 99"):
         world.apply({1: world.goal(1)}, goal_steps={1: 99})
+
+
+def test_a_late_goal_older_than_the_goal_flown_is_ignored() -> None:
+    world = KinematicWorld(WorldConfig(n_cameras=N, steps=10, camera_mode="projection"))
+    heading = np.array([1.0, 0.0, 0.0])
+    newer = DroneGoal(position=np.array([0.2, 0.0, 0.0]), velocity=np.zeros(3), heading=heading)
+    older = DroneGoal(position=np.array([-5.0, 0.0, 0.0]), velocity=np.zeros(3), heading=heading)
+    world.apply({})
+    world.apply({1: newer})  # given for step 1
+    world.apply({1: older}, goal_steps={1: 0})  # a goal of step 0 that came only now
+    assert world.goal(1) is newer
+    np.testing.assert_allclose(world.sense(images=False).agents[1].odometry.position, newer.position, atol=1e-12)

@@ -165,7 +165,6 @@ class WorldHost:
         self.late_goals: dict[int, tuple[int, ...]] = {}
         self.late_arrivals = 0  # free-running: goals that came after their step was flown
         self._late_goal: dict[int, tuple[int, DroneGoal]] = {}  # free-running: freshest late goal per drone
-        self._flown_step: dict[int, int] = {}  # the step of the goal each drone flew last
         self.wait_started = clock()
         self.started = 0.0
         self.step_started = 0.0
@@ -322,13 +321,10 @@ class WorldHost:
             late = tuple(i for i in self.ids if i not in goals)
             if late:
                 self.late_goals[k] = late
-            for i in late:  # fly the freshest late goal, if it is newer than the one flown
-                entry = self._late_goal.pop(i, None)
-                if entry is not None and entry[0] > self._flown_step.get(i, -1):
-                    goal_steps[i], goals[i] = entry
+            for i in late:  # the freshest late goal (the world keeps its own goal if that is newer)
+                if i in self._late_goal:
+                    goal_steps[i], goals[i] = self._late_goal[i]
             self._late_goal.clear()
-            for i in goals:
-                self._flown_step[i] = goal_steps.get(i, k)
         self.world.apply(goals, goal_steps=goal_steps or None)
         for old in [s for s in self.goals if s < k]:
             del self.goals[old]

@@ -591,9 +591,10 @@ class WorldBase(ABC):
         """Fly one control step towards ``goals`` (odometry frames), move the target, advance k.
 
         ``goal_steps``: the step each goal was given for, when that is not the current step (a late
-        goal, free-running mode; at most the current step). Drones missing from ``goals`` keep their
-        last goal (:func:`kept_goal`). Raises ``ValueError`` for unknown agent ids, goals that are not
-        :class:`DroneGoal` or a goal step after the current one, and ``RuntimeError`` once :attr:`done`.
+        goal, free-running mode; at most the current step; one older than the goal the drone already
+        has is ignored). Drones missing from ``goals`` keep their last goal (:func:`kept_goal`). Raises
+        ``ValueError`` for unknown agent ids, goals that are not :class:`DroneGoal` or a goal step after
+        the current one, and ``RuntimeError`` once :attr:`done`.
         """
         self._require_open()
         name = type(self).__name__
@@ -611,8 +612,10 @@ class WorldBase(ABC):
                 raise ValueError(f"{name}.apply: goal step {step} of agent {i} is not that of a goal given "
                                  f"(at most the current step {self._step})")
             given[i] = step
-        self._goals.update(goals)
-        self._goal_steps.update(given)
+        for i, step in given.items():
+            if step >= self._goal_steps[i]:  # a late goal older than the one the drone flies is no news
+                self._goals[i] = goals[i]
+                self._goal_steps[i] = step
         self._fly({i: kept_goal(goal, self._step - self._goal_steps[i], self.config.control_period)
                    for i, goal in self._goals.items()})
         self._step += 1
