@@ -41,17 +41,15 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image
-from std_msgs.msg import Header
 
 import flycam_tools
 from flycam_agent.common import contract
@@ -151,7 +149,7 @@ class RecorderNode(Node):
         self.origins_written = False
         self.scene_written = 0  # messages of the scene (/tf, /tf_static, /flycam/markers) written
         self.pending: dict[int, dict[str, bytes]] = {}
-        # latched messages (a rigid camera's mountings) arrive in DDS delivery order: they are held
+        # latched messages (camera infos, a rigid camera's mountings) arrive in DDS delivery order: they are held
         # until every one is in (or step 0 is written) and written in topic order, so the same run
         # gives the same bag
         self.latched_topics = [t for t in self.topics if not t.per_step]
@@ -182,8 +180,6 @@ class RecorderNode(Node):
         """Ready once every per-step topic has its publisher (world or agent) matched by our subscription
         (the reader's own match, not only the graph's list)."""
         if self.ready_sent:
-            return
-        if any(self.count_publishers(t.name) < 1 for t in self.per_step):
             return
         if any(sub.get_publisher_count() < 1
                for topic, sub in zip(self.topics, self.subscriptions_made, strict=True) if topic.per_step):
@@ -268,10 +264,9 @@ class RecorderNode(Node):
             if data is not None:
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
         if len(bucket) >= self._expected():
-            ack = StepAck(header=Header(stamp=Time(sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)),
-                          node=contract.RECORDER_NODE, step=step, message_count=len(bucket))
+            ack = cdr.encode_step_ack(stamp, "", contract.RECORDER_NODE, step, len(bucket))  # once: sent and written
             self.pub_ack.publish(ack)
-            self.writer.write_raw(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck), serialize_message(ack), timestamp_ns=stamp)
+            self.writer.write_raw(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck), ack, timestamp_ns=stamp)
             self.acks_sent += 1
         self.next_step = step + 1
         truth = self._truth(bucket.get(ros_io.GROUND_TRUTH_TOPIC), step)
