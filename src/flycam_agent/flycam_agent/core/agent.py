@@ -428,6 +428,17 @@ class FlyingCamera:
         velocity[2] = 0.0
         return dataclasses.replace(thrust, velocity=velocity)
 
+    def skip(self, step: int) -> None:
+        """Step k passes without this agent's sensors (free-running: they never all came before a newer step's).
+
+        Nothing is computed or published for it: the |a| history records no detection (as Eq. 3 does
+        for a step without the target), v_i(k) = v_i(k-1) and the heading is kept; the next call is
+        ``predict(k + 1)``. Must be called in round PREDICT of step k.
+        """
+        self._expect("skip", step, StepPhase.PREDICT)
+        self._thrust.skip()
+        self._step += 1
+
     # ----------------------------------------------------------------- round 2
     def consensus(self, step: int, predicted: Mapping[int, FloatArray | Sequence[float]]) -> FloatArray:
         """Round 2 of step k: v_i(k) [m/s, ENU] = mean of the neighbours' v'_j(k) (Eq. 5).

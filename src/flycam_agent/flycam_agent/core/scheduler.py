@@ -23,8 +23,11 @@ N schedulers and carries their shares between them. So both run the same decisio
   was restarted and missed shares while matched): it joins again at the world's step.
 - **Silent neighbours.** A neighbour whose share is ``share_timeout`` seconds late (wall clock,
   from the start of the round) is silent: the rounds go on without it until it is heard again.
-- **Free-running** (``lockstep: false``): when sensors of a newer step arrive, the step in progress
-  is finished with what it has (a step without sensors is skipped).
+- **Free-running** (``lockstep: false``): once every sensor of a newer step is in, the step in progress
+  is finished with what it has; a step whose own sensors never all came is skipped (the camera core
+  counts it as no detection, :meth:`~flycam_agent.core.agent.FlyingCamera.skip`). One newer sensor is
+  not enough: sensors come from different publishers (the world, or a drone's camera, flight
+  controller and gimbal drivers) and are not ordered across them.
 - **Fault injection** (:class:`~flycam_agent.core.faults.MessageLoss`): a lost image counts as "not
   detected", a lost share as received-but-empty (it is not waited for and not averaged).
 
@@ -240,9 +243,10 @@ class AgentScheduler:
         return True
 
     def _buffer(self, kind: str, step: int, value: Any) -> None:
-        if not self.lockstep and self.camera is not None and step > self.step:
-            self._finish_late_step(step)
         self.sensors[kind][step] = value
+        if (not self.lockstep and self.camera is not None and step > self.step
+                and all(step in self.sensors[other] for other in self.kinds)):
+            self._finish_late_step(step)
         self._advance()
 
     def _join(self) -> bool:
@@ -306,6 +310,9 @@ class AgentScheduler:
                 if not all(self.step in self.sensors[kind] for kind in self.kinds):
                     for buffer in self.sensors.values():  # never got this step's sensors: skip it
                         buffer.pop(self.step, None)
+                    for shares in self.shares.values():
+                        shares.pop(self.step, None)
+                    self.camera.skip(self.step)
                     self.step += 1
                     continue
                 self._round_predict()

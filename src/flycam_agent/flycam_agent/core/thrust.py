@@ -176,3 +176,8 @@ class VisionThrust:
         self._history_x.append(abs(a_x))
         self._history_y.append(abs(a_y))
         return ThrustResult(a_x=a_x, a_y=a_y, da_x=da_x, da_y=da_y, h_x=h_x, h_y=h_y, velocity=velocity)
+
+    def skip(self) -> None:
+        """A step without sensors (free-running): it counts as no detection, |a| = 0 goes into the history."""
+        self._history_x.append(0.0)
+        self._history_y.append(0.0)
