@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # flycam one-step setup: venv at .venv with the pinned wheels (requirements.lock),
-# the CMake path fix, the build of flycam_msgs into install/, the three Python packages.
+# the CMake path fix, the build of flycam_msgs into install/, the four Python packages.
 # Idempotent; each part is skipped when its stamp matches its inputs (second run < 10 s).
 # Usage: launch_scripts/setup.sh            (one line per action, updated in place on a terminal
 #                                            while it runs; one line on error)
@@ -72,9 +72,9 @@ fi
 # 4. the Python packages, editable
 py_hash="$(hash_of "$ROOT"/src/flycam_*/setup.py "$ROOT"/src/flycam_*/package.xml)"
 if [ "$(cat "$VENV/.flycam-pkgs" 2>/dev/null)" != "$py_hash" ]; then
-  run_stage "installing flycam_agent, flycam_world, flycam_tools (editable)" "$LOG_DIR/pkgs.log" \
+  run_stage "installing flycam_agent, flycam_world, flycam_tools, flycam_px4 (editable)" "$LOG_DIR/pkgs.log" \
     "$VENV/bin/python" -m pip install --disable-pip-version-check --no-deps --no-build-isolation \
-    -e "$ROOT/src/flycam_agent" -e "$ROOT/src/flycam_world" -e "$ROOT/src/flycam_tools" \
+    -e "$ROOT/src/flycam_agent" -e "$ROOT/src/flycam_world" -e "$ROOT/src/flycam_tools" -e "$ROOT/src/flycam_px4" \
     || die "installing the flycam Python packages failed (see $LOG_DIR/pkgs.log)"
   echo "$py_hash" >"$VENV/.flycam-pkgs"
 fi

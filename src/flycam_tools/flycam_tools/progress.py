@@ -34,7 +34,8 @@ from typing import TextIO
 
 from flycam_tools.cli import OneLineParser
 
-__all__ = ["LOG_PARTS", "Progress", "ProgressPrinter", "main", "part_of_run", "read_progress", "write_progress"]
+__all__ = ["LOG_PARTS", "Progress", "ProgressPrinter", "main", "part_of_run", "process_alive", "read_progress",
+           "write_progress"]
 
 WRITE_PERIOD_S = 0.25
 """The recorder writes the progress file at most this often [s, wall time] (and after the last step)."""
@@ -128,7 +129,8 @@ class ProgressPrinter:
             self._open_line = False
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """True while process ``pid`` exists (also when it belongs to another user)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -155,7 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     while not stop:
-        alive = _alive(args.pid)
+        alive = process_alive(args.pid)
         progress = read_progress(args.file)
         if progress is not None:
             printer.show(progress)

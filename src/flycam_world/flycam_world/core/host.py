@@ -8,8 +8,9 @@ messages into calls of :meth:`WorldHost.on_ready`, :meth:`~WorldHost.on_goal` an
 mode), and implements a :class:`WorldPort`: publish a step's messages, count a topic's publishers,
 log. A bridge to real drones that wants the same handshake can host its own "world" the same way.
 
-Start-up: the host waits until every agent ``fc<i>`` (and, with ``need_recorder``, the recorder)
-has said ready and the world can draw its images; two processes publishing one drone's goal
+Start-up: the host waits until every agent ``fc<i>`` (and, with ``need_recorder``, the recorder, and
+any ``extra_ready`` name: e.g. the vehicle bridges of drones flown elsewhere, once airborne at their
+start points) has said ready and the world can draw its images; two processes publishing one drone's goal
 (duplicate agent ids) make it refuse to start. After ``start_timeout`` seconds it gives up.
 
 Lockstep (``lockstep: true``): step k is published; it is flown as soon as the goals of every drone
@@ -130,6 +131,7 @@ class WorldHost:
             ready message.
         step_timeout: [s] a drone whose goal is this late keeps its last goal and is silent.
         start_timeout: [s] give up (exit code 1) when not everybody is ready by then.
+        extra_ready: further names whose ready message the start waits for (``StepAck.node``).
         clock: monotonic seconds (injectable for tests).
     """
 
@@ -142,6 +144,7 @@ class WorldHost:
         need_recorder: bool,
         step_timeout: float,
         start_timeout: float,
+        extra_ready: Iterable[str] = (),
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.world = world
@@ -150,6 +153,7 @@ class WorldHost:
         self.need_recorder = need_recorder
         self.step_timeout = step_timeout
         self.start_timeout = start_timeout
+        self.extra_ready = frozenset(extra_ready)
         self.clock = clock
         self.ids: tuple[int, ...] = tuple(world.agent_ids)
         self.goals: dict[int, dict[int, DroneGoal]] = {}
@@ -175,7 +179,7 @@ class WorldHost:
     # ------------------------------------------------------------------ start-up
     def expected_ready(self) -> set[str]:
         """The names whose ready message the start waits for."""
-        names = {ready_name(i) for i in self.ids}
+        names = {ready_name(i) for i in self.ids} | self.extra_ready
         if self.need_recorder:
             names.add(RECORDER_NODE)
         return names

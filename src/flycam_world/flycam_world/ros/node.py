@@ -16,12 +16,17 @@ end of a run logs the wall-clock time per step of each phase.
 
     python -m flycam_world.ros.node --ros-args --params-file scenario.yaml -p use_sim_time:=true \\
         [-p backend:=kinematic -p lag_time_constant:=0.2]
+
+A node that hosts a world of drones flown elsewhere (``flycam_px4``'s scene node over PX4 SITL)
+builds this node with its own world (``world_factory``) and ``flies_drones=False``: the vehicles'
+own flight controllers and gimbal drivers publish odometry and the camera mounting, this node the
+rest (clock, cameras, proximity readings, ground truth), and it counts their goals as usual.
 """
 
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
@@ -39,14 +44,16 @@ from std_msgs.msg import Header
 from flycam_agent.common import contract
 from flycam_agent.common.contract import STABILISED_MOUNTS, WORLD_BACKENDS, DetectionStatus, drone_topic, ns_of_step
 from flycam_agent.common.geometry import quat_to_matrix
+from flycam_agent.common.scenario import Scenario
 from flycam_agent.ros import cdr, ros_io
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, WorldState
 from flycam_world.backends import make_world
 from flycam_world.core.config import world_config
 from flycam_world.core.host import WorldHost
-from flycam_world.core.world import AgentObservation, GroundTruth, WorldObservation
+from flycam_world.core.sensors import Odometry as OdometryReading
+from flycam_world.core.world import AgentObservation, GroundTruth, WorldModel, WorldObservation
 
-__all__ = ["WorldNode", "camera_info_msg", "main"]
+__all__ = ["WorldFactory", "WorldNode", "camera_info_msg", "encode_odometry", "main"]
 
 READY_POLL_S = 0.02
 TIMEOUT_POLL_S = 0.05
@@ -69,11 +76,27 @@ def camera_info_msg(stamp: Time, frame: str, image_size: int, focal_px: float) -
     return info
 
 
-class WorldNode(Node):
-    """Publishes a world, takes goals, lets the :class:`WorldHost` step it (a :class:`WorldPort`)."""
+WorldFactory = Callable[[Node, Scenario, int], WorldModel]
+"""Builds the hosted world from the node, the scenario and the ``render_workers`` parameter."""
 
-    def __init__(self) -> None:
-        super().__init__(contract.WORLD_NODE)
+
+class WorldNode(Node):
+    """Publishes a world, takes goals, lets the :class:`WorldHost` step it (a :class:`WorldPort`).
+
+    Args:
+        node_name: the ROS node name.
+        world_factory: builds the world (default: :func:`~flycam_world.backends.make_world` of the
+            ``backend`` parameter).
+        flies_drones: the world flies the drones and so also publishes their odometry and camera
+            mounting (True); False when the vehicles' own drivers publish those (the world only counts
+            and checks the goals).
+        extra_ready: the names whose ready message the start also waits for (:class:`WorldHost`), from the
+            scenario.
+    """
+
+    def __init__(self, *, node_name: str = contract.WORLD_NODE, world_factory: WorldFactory | None = None,
+                 flies_drones: bool = True, extra_ready: Callable[[Scenario], Iterable[str]] | None = None) -> None:
+        super().__init__(node_name)
         self.scenario = ros_io.declare_scenario(self)
         self.backend = str(self.declare_parameter(
             "backend", "pybullet",
@@ -97,8 +120,13 @@ class WorldNode(Node):
             ParameterDescriptor(description="kinematic: first-order lag [s] of the drones towards their goals "
                                             "(0: on the goal)"),
         ).value)
-        self.world = make_world(self.backend, world_config(self.scenario), render_workers=render_workers,
-                                lag_time_constant=lag)
+        if world_factory is None:
+            self.world: WorldModel = make_world(self.backend, world_config(self.scenario),
+                                                render_workers=render_workers, lag_time_constant=lag)
+        else:
+            self.world = world_factory(self, self.scenario, render_workers)
+            self.backend = type(self.world).__name__
+        self.flies_drones = flies_drones
         self.ids: tuple[int, ...] = tuple(self.world.agent_ids)
         self.period = self.scenario.control_period
         self.stabilised = self.scenario.camera_mount in STABILISED_MOUNTS
@@ -117,20 +145,22 @@ class WorldNode(Node):
                                                 stream),
                 "info": self.create_publisher(CameraInfo, drone_topic(i, contract.CAMERA_INFO),
                                               ros_io.CAMERA_INFO_QOS),
-                "odom": self.create_publisher(Odometry, drone_topic(i, contract.ODOM), stream),
                 "neighbours": self.create_publisher(NeighbourReadings, drone_topic(i, contract.NEIGHBOURS), stream),
-                "mounting": self.create_publisher(TransformStamped, drone_topic(i, contract.MOUNTING),
-                                                  ros_io.LATCHED_QOS),
             }
+            if flies_drones:  # else the vehicle's flight controller and gimbal driver publish these
+                self.pubs[i]["odom"] = self.create_publisher(Odometry, drone_topic(i, contract.ODOM), stream)
+                self.pubs[i]["mounting"] = self.create_publisher(TransformStamped, drone_topic(i, contract.MOUNTING),
+                                                                 ros_io.LATCHED_QOS)
             self.create_subscription(Goal, drone_topic(i, contract.GOAL), self._goal_handler(i), stream, raw=True)
         self.host = WorldHost(self.world, self, lockstep=self.scenario.lockstep, need_recorder=need_recorder,
-                              step_timeout=self.scenario.step_timeout, start_timeout=start_timeout)
+                              step_timeout=self.scenario.step_timeout, start_timeout=start_timeout,
+                              extra_ready=() if extra_ready is None else extra_ready(self.scenario))
         self.create_subscription(StepAck, contract.STEP_ACK_TOPIC, self._on_ack, stream, raw=True)
         self.create_subscription(StepAck, contract.READY_TOPIC, self._on_ready, ros_io.LATCHED_QOS)
         self.frames = {i: (contract.camera_optical_frame(i), contract.odom_frame(i), contract.base_link_frame(i),
                            contract.base_link_enu_frame(i)) for i in self.ids}
         self._publish_camera_infos()
-        if not self.stabilised:
+        if not self.stabilised and flies_drones:
             self._publish_mountings()
         self.ready_timer = ros_io.wall_timer(self, READY_POLL_S, self._check_start)
         self.timeout_timer = ros_io.wall_timer(self, TIMEOUT_POLL_S, self.host.check_timeout)
@@ -233,7 +263,7 @@ class WorldNode(Node):
         i = seen.agent_id
         pubs = self.pubs[i]
         optical, odom_frame, base_link, enu_frame = self.frames[i]
-        if self.stabilised:  # the gimbal's report of this step comes before the image
+        if self.stabilised and self.flies_drones:  # the gimbal's report of this step comes before the image
             self._publish_mounting(i, stamp, seen.mounting_quaternion)
         if seen.projection is not None:  # projection mode (images come later, through publish_image)
             projection = seen.projection
@@ -241,11 +271,8 @@ class WorldNode(Node):
                 stamp, optical, i, seen.step,
                 DetectionStatus.DETECTED if projection.detected else DetectionStatus.NOT_VISIBLE,
                 float(projection.u), float(projection.v), int(projection.pixel_count)))
-        odometry = seen.odometry
-        body = quat_to_matrix(odometry.orientation).T  # twist is in the child (body) frame, REP-105
-        pubs["odom"].publish(cdr.encode_odometry(
-            stamp, odom_frame, base_link, odometry.position.tolist(), odometry.orientation.tolist(),
-            (body @ odometry.linear_velocity).tolist(), odometry.angular_velocity.tolist()))
+        if self.flies_drones:
+            pubs["odom"].publish(encode_odometry(stamp, odom_frame, base_link, seen.odometry))
         ids = sorted(seen.neighbours)
         pubs["neighbours"].publish(cdr.encode_neighbours(stamp, enu_frame, i, seen.step, ids,
                                                          [seen.neighbours[j].tolist() for j in ids]))
@@ -258,6 +285,14 @@ class WorldNode(Node):
             list(truth.agent_ids), poses, truth.drone_velocities.tolist(), truth.camera_orientations.tolist(),
             truth.odom_origins.tolist(), float(truth.focal_length_px), int(truth.image_width),
             int(truth.image_height))
+
+
+def encode_odometry(stamp: int, odom_frame: str, base_link: str, odometry: OdometryReading) -> bytes:
+    """``nav_msgs/Odometry`` CDR bytes of ``odometry`` at ``stamp`` [ns]: pose in ``odom_frame``, twist in the
+    child (body) frame ``base_link`` (REP-105), no covariance."""
+    body = quat_to_matrix(odometry.orientation).T
+    return cdr.encode_odometry(stamp, odom_frame, base_link, odometry.position.tolist(), odometry.orientation.tolist(),
+                               (body @ odometry.linear_velocity).tolist(), odometry.angular_velocity.tolist())
 
 
 def main(args: list[str] | None = None) -> int:

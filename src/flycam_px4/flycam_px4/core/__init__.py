@@ -1,0 +1,1 @@
+"""Pure core of the PX4 bridge: no rclpy, no px4_msgs."""
