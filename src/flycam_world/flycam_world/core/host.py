@@ -132,6 +132,9 @@ class WorldHost:
         step_timeout: [s] a drone whose goal is this late keeps its last goal and is silent.
         start_timeout: [s] give up (exit code 1) when not everybody is ready by then.
         extra_ready: further names whose ready message the start waits for (``StepAck.node``).
+        on_step: called with the step index when a step begins, before the world senses it (a node whose
+            drones are flown elsewhere publishes the clock there, so that the vehicles' own drivers read
+            their sensors at the moment the world does).
         clock: monotonic seconds (injectable for tests).
     """
 
@@ -145,6 +148,7 @@ class WorldHost:
         step_timeout: float,
         start_timeout: float,
         extra_ready: Iterable[str] = (),
+        on_step: Callable[[int], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.world = world
@@ -154,6 +158,7 @@ class WorldHost:
         self.step_timeout = step_timeout
         self.start_timeout = start_timeout
         self.extra_ready = frozenset(extra_ready)
+        self.on_step = on_step
         self.clock = clock
         self.ids: tuple[int, ...] = tuple(world.agent_ids)
         self.goals: dict[int, dict[int, DroneGoal]] = {}
@@ -355,6 +360,8 @@ class WorldHost:
 
     def publish_step(self) -> None:
         """Publish the current step: clock, small messages and ground truth, then each image as it is ready."""
+        if self.on_step is not None:
+            self.on_step(self.world.step)
         observation = self.world.sense(images=False)
         self.published = observation.step
         self.profile.lap("sense")

@@ -154,7 +154,8 @@ class WorldNode(Node):
             self.create_subscription(Goal, drone_topic(i, contract.GOAL), self._goal_handler(i), stream, raw=True)
         self.host = WorldHost(self.world, self, lockstep=self.scenario.lockstep, need_recorder=need_recorder,
                               step_timeout=self.scenario.step_timeout, start_timeout=start_timeout,
-                              extra_ready=() if extra_ready is None else extra_ready(self.scenario))
+                              extra_ready=() if extra_ready is None else extra_ready(self.scenario),
+                              on_step=None if flies_drones else self._publish_clock)
         self.create_subscription(StepAck, contract.STEP_ACK_TOPIC, self._on_ack, stream, raw=True)
         self.create_subscription(StepAck, contract.READY_TOPIC, self._on_ready, ros_io.LATCHED_QOS)
         self.frames = {i: (contract.camera_optical_frame(i), contract.odom_frame(i), contract.base_link_frame(i),
@@ -193,7 +194,8 @@ class WorldNode(Node):
 
     def publish_observation(self, observation: WorldObservation) -> None:
         stamp = ns_of_step(observation.step, self.period)
-        self.pub_clock.publish(cdr.encode_clock(stamp))
+        if self.flies_drones:  # else the clock went out when the step began (_publish_clock)
+            self.pub_clock.publish(cdr.encode_clock(stamp))
         for i in self.ids:
             self._publish_agent(observation.agents[i], stamp)
         self.pub_truth.publish(self._truth_msg(observation.ground_truth, stamp))
@@ -203,6 +205,11 @@ class WorldNode(Node):
         pixels = np.ascontiguousarray(image, dtype=np.uint8)
         self.pubs[agent_id]["camera"].publish(cdr.encode_image(
             ns_of_step(step, self.period), self.frames[agent_id][0], size, size, "rgb8", 3 * size, pixels.data))
+
+    def _publish_clock(self, step: int) -> None:
+        """/clock of ``step``, before the world senses it: drones flown elsewhere sample their odometry and
+        camera mount on this clock, as the world samples their poses for its cameras."""
+        self.pub_clock.publish(cdr.encode_clock(ns_of_step(step, self.period)))
 
     # ------------------------------------------------------------------ start-up
     def _publish_camera_infos(self) -> None:
