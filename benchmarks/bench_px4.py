@@ -83,9 +83,11 @@ def _scenario_args(trajectory: str, n: int, camera: str, extra: Sequence[str]) -
     return args
 
 
-def px4_run(trajectory: str, n: int, camera: str, extra: Sequence[str], out: pathlib.Path) -> Px4Run:
+def px4_run(trajectory: str, n: int, camera: str, extra: Sequence[str], out: pathlib.Path, *,
+            render_workers: int = 0) -> Px4Run:
     """One ``run_px4.sh`` run, judged and read back from its outputs."""
-    command = [str(RUN_PX4), *_scenario_args(trajectory, n, camera, extra), "--out", str(out)]
+    command = [str(RUN_PX4), *_scenario_args(trajectory, n, camera, extra), "--out", str(out),
+               "--render-workers", str(render_workers)]
     done = subprocess.run(command, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, check=False)
     run = Px4Run(trajectory=trajectory, n=n, camera=camera, status=f"exit {done.returncode}", out=str(out))
     scene_log = (out / "logs" / "scene.log").read_text(encoding="utf-8") if (out / "logs" / "scene.log").exists() \
@@ -168,6 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--camera", choices=("projection", "rendered"), default="projection")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="scenario overrides")
     parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--render-workers", type=int, default=0, help="the scene's render workers (run_px4.sh)")
     parser.add_argument("--compare", action="store_true", help="also the pybullet world: reference loop (lockstep) "
                                                                "and a distributed free-running run")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="keep the runs here (default: a temp dir)")
@@ -191,7 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             reference = reference_view(trajectory, n, args.camera, args.set) if args.compare else None
             for repeat in range(args.repeats):
                 name = f"{trajectory}_n{n}_{args.camera}_{repeat}_{time.strftime('%H%M%S')}"
-                run = px4_run(trajectory, n, args.camera, args.set, base / name)
+                run = px4_run(trajectory, n, args.camera, args.set, base / name, render_workers=args.render_workers)
                 run.reference = reference
                 if args.compare:
                     run.sim_free = sim_free_view(trajectory, n, args.camera, args.set, base / f"{name}_sim")

@@ -11,6 +11,10 @@
 #                                 and every process matched, by then (default 300)
 #   --geofence M                  no setpoint further than M metres from a drone's take-off point (default 1000)
 #   --land-timeout SEC            how long to wait for the vehicles to land at the end (default 90)
+#   --render-workers W            rendered cameras: render worker processes of the scene (default 0: in the
+#                                 scene process; on 2 cores the PX4 instances need the other core)
+#   --px4-logs                    keep PX4's own flight logs (ulog, DIR/px4/<i>/log; off by default: ~4 %
+#                                 of a core per vehicle)
 #
 # Starts one Micro XRCE-DDS Agent (UDP on 127.0.0.1), N PX4 SITL instances (px4 -i <i>, SIH, each on the
 # ground below its Eq. 11 take-off point), N bridges (flycam-px4-bridge), the scene node (cameras,
@@ -21,7 +25,7 @@
 # Ctrl-C lands every vehicle, then stops every process this script started, by PID.
 #
 # Writes DIR/scenario.yaml, DIR/bag/ (rosbag2 MCAP), DIR/logs/<process>.log, DIR/px4/<i>/ (each PX4
-# instance's working folder, with its own flight log under log/), DIR/judge/, DIR/summary.json and
+# instance's working folder; with --px4-logs its flight logs under log/), DIR/judge/, DIR/summary.json and
 # DIR/logs/cpu.json (CPU per role during the run). Needs PX4 (launch_scripts/px4_env.sh says what is
 # missing; docs/PX4.md says how to install it). Exit status: 0 on a complete run, 2 on a bad option or
 # scenario or without PX4, 1 when a process failed, 130 when interrupted.
@@ -42,6 +46,8 @@ overwrite=0
 start_timeout=300.0
 geofence=1000.0
 land_timeout=90
+render_workers=0
+px4_log_mode=-1
 while [ $# -gt 0 ]; do
   case "$1" in --*=*) set -- "${1%%=*}" "${1#*=}" "${@:2}" ;; esac  # --name=value -> --name value
   case "$1" in
@@ -52,12 +58,15 @@ while [ $# -gt 0 ]; do
     --start-timeout) [ $# -ge 2 ] || die "--start-timeout needs a value"; start_timeout="$2"; shift 2 ;;
     --geofence) [ $# -ge 2 ] || die "--geofence needs a value"; geofence="$2"; shift 2 ;;
     --land-timeout) [ $# -ge 2 ] || die "--land-timeout needs a value"; land_timeout="$2"; shift 2 ;;
+    --render-workers) [ $# -ge 2 ] || die "--render-workers needs a value"; render_workers="$2"; shift 2 ;;
+    --px4-logs) px4_log_mode=0; shift ;;
     --lockstep) die "PX4 SITL runs in real time: a PX4 run is always free-running" ;;
     -h|--help) usage; exit 0 ;;
     *) die "unknown option $1 (see --help)" ;;
   esac
 done
 [[ "$land_timeout" =~ ^[0-9]+$ ]] || die "--land-timeout must be whole seconds, got $land_timeout"
+[[ "$render_workers" =~ ^[0-9]+$ ]] || die "--render-workers must be a whole number >= 0, got $render_workers"
 python -c "import sys; v = float(sys.argv[1]); sys.exit(0 if v > 0 else 1)" "$start_timeout" 2>/dev/null \
   || die "--start-timeout must be a number of seconds > 0, got $start_timeout"
 python -c "import sys, math; v = float(sys.argv[1]); sys.exit(0 if math.isfinite(v) else 1)" "$geofence" 2>/dev/null \
@@ -201,7 +210,7 @@ homes="$(python -m flycam_px4.homes_cli --scenario "$params")" || die "cannot pl
 while read -r i lat lon; do
   mkdir -p "$out/px4/$i"
   start_in "$out/px4/$i" "px4_$i" env PX4_SIM_MODEL=sihsim_quadx PX4_SIMULATOR=sihsim \
-    PX4_UXRCE_DDS_PORT="$xrce_port" PX4_PARAM_UXRCE_DDS_PTCFG=1 \
+    PX4_UXRCE_DDS_PORT="$xrce_port" PX4_PARAM_UXRCE_DDS_PTCFG=1 PX4_PARAM_SDLOG_MODE="$px4_log_mode" \
     PX4_PARAM_SIH_LOC_LAT0="$lat" PX4_PARAM_SIH_LOC_LON0="$lon" \
     "$FLYCAM_PX4_BUILD/bin/px4" -i "$i" -d "$FLYCAM_PX4_BUILD/etc"
 done <<<"$homes"
@@ -212,7 +221,8 @@ start recorder python -m flycam_tools.recorder --out "$out/bag" --progress "$pro
 for i in $(seq 1 "$n"); do
   start "fc$i" python -m flycam_agent.ros.node "${ros[@]}" -r "__ns:=/fc$i"
 done
-start scene python -m flycam_px4.ros.scene "${ros[@]}" -p "start_timeout:=$start_timeout"
+start scene python -m flycam_px4.ros.scene "${ros[@]}" -p "start_timeout:=$start_timeout" \
+  -p "render_workers:=$render_workers"
 scene_pid="$(pid_of scene)"
 named=()
 for idx in "${!names[@]}"; do
@@ -293,5 +303,5 @@ stage="judge"
 python -m flycam_tools.entry judge "$out/bag" --out "$out/judge" --summary "$out/summary.json" | tee "$out/logs/judge.log"
 stage="done"
 echo "run_px4: bag $out/bag"
-echo "run_px4: logs $out/logs (PX4 flight logs under $out/px4/<i>/log)"
+echo "run_px4: logs $out/logs$([ "$px4_log_mode" = 0 ] && echo " (PX4 flight logs under $out/px4/<i>/log)")"
 echo "run_px4: summary $out/summary.json"

@@ -129,7 +129,9 @@ def _watch(start_file: Path, until: int, start: Path, end: Path, named: Mapping[
         time.sleep(WATCH_POLL_S)
     _write(start, sample(named))
     while process_alive(until):
-        _write(end, sample(named))
+        taken = sample(named)
+        if process_alive(until):  # else a process may have gone while it was read: keep the previous sample
+            _write(end, taken)
         time.sleep(WATCH_PERIOD_S)
     return 0
 

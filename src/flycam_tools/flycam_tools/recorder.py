@@ -156,10 +156,17 @@ class RecorderNode(Node):
         self.latched_pending: dict[str, list[bytes]] = {}
         self.latched_written = not self.latched_topics
         self.bucket_started: dict[int, float] = {}  # wall time of each pending step's first message
-        # drones whose agent messages stopped (killed agent): a step is complete without them
-        self.silent: set[int] = set()
+        # drones whose messages stopped (a killed agent; free-running, also a lost vehicle whose own drivers
+        # publish its odometry and camera mount), with the topics that stopped: a step is complete without them
+        self.silent: dict[int, set[str]] = {}
+        per_step_names = {t.name for t in self.topics if t.per_step}
         self.agent_topics = {i: {ros_io.drone_topic(i, suffix) for suffix in AGENT_SUFFIXES}
                              for i in range(1, self.scenario.n_cameras + 1)}
+        # what may go silent per drone: its agent's outputs; free-running, every per-step topic of the drone (on a
+        # real drone or PX4 its sensors are its own; in lockstep the world publishes them and times out itself)
+        self.drone_topics = {i: topics if self.scenario.lockstep else
+                             {name for name in per_step_names if name.startswith(ros_io.drone_namespace(i) + "/")}
+                             for i, topics in self.agent_topics.items()}
         self.next_step = 0  # first step not yet written
         self.counts = {t.name: 0 for t in self.topics}
         self.acks_sent = 0
@@ -203,8 +210,8 @@ class RecorderNode(Node):
                 self.get_logger().warning(f"{topic.name}: message of step {step} after that step was written")
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
                 return
-            for i in [i for i in self.silent if topic.name in self.agent_topics[i]]:
-                self.silent.discard(i)
+            for i in [i for i, stopped in self.silent.items() if topic.name in stopped]:
+                del self.silent[i]
                 self.get_logger().info(f"drone {i} is heard again ({topic.name} of step {step})")
             if step not in self.pending:
                 self.bucket_started[step] = time.monotonic()
@@ -217,27 +224,29 @@ class RecorderNode(Node):
         return handler
 
     def _expected(self) -> int:
-        """Messages a complete step holds: every topic, less the agent topics of silent drones."""
-        return len(self.per_step) - len(AGENT_SUFFIXES) * len(self.silent)
+        """Messages a complete step holds: every topic, less those that stopped of silent drones."""
+        return len(self.per_step) - sum(len(stopped) for stopped in self.silent.values())
 
     def _flush_complete(self) -> None:
         while len(self.pending.get(self.next_step, {})) >= self._expected() and self.next_step in self.pending:
             self._write_step(self.next_step)
 
     def _check_silence(self) -> None:
-        """A drone whose agent messages are missing 2 x share_timeout after the step's first message,
-        while everything else of the step is in, is silent (its agent died): the step is complete
-        without it. (Twice share_timeout: that long the dead agent's neighbours wait before they send
-        theirs. Timed per step, so the next step's messages do not postpone it.)"""
+        """A drone whose agent messages (free-running: any of its messages) are missing 2 x share_timeout after
+        the step's first message, while everything else of the step is in, is silent (its agent died, its
+        vehicle was lost): the step is complete without those. (Twice share_timeout: that long the dead agent's
+        neighbours wait before they send theirs. Timed per step, so the next step's messages do not postpone
+        it.)"""
         bucket = self.pending.get(self.next_step)
         started = self.bucket_started.get(self.next_step)
         if not bucket or started is None or time.monotonic() - started < SILENCE_FACTOR * self.scenario.share_timeout:
             return
         missing = {t.name for t in self.per_step} - set(bucket)
-        late = {i for i, topics in self.agent_topics.items() if missing & topics and i not in self.silent}
-        if not late or any(not any(name in topics for topics in self.agent_topics.values()) for name in missing):
+        late = {i for i, topics in self.drone_topics.items() if (missing & topics) - self.silent.get(i, set())}
+        if not late or any(not any(name in topics for topics in self.drone_topics.values()) for name in missing):
             return  # nothing new, or a world message is missing: that is the world's to time out
-        self.silent.update(late)
+        for i in late:
+            self.silent[i] = self.silent.get(i, set()) | (missing & self.drone_topics[i])
         self.get_logger().warning(f"step {self.next_step}: nothing from drones {sorted(late)} for "
                                   f"{SILENCE_FACTOR * self.scenario.share_timeout:.1f} s: recording without them")
         self._flush_complete()

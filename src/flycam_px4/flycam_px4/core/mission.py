@@ -171,7 +171,7 @@ class MissionConfig:
     arm_timeout: float = 30.0
     climb_timeout: float = 60.0
     silence_timeout: float = 5.0
-    contact_timeout: float = 1.0
+    contact_timeout: float = 2.0
     geofence_radius: float = 1000.0
     geofence_margin: float = 5.0
     land_timeout: float = 60.0
