@@ -4,6 +4,8 @@
 # Usage: launch_scripts/run_px4.sh [options]      (--name value and --name=value both work)
 #   --scenario FILE|lt|st|t1|t2   scenario params YAML or preset (default lt)
 #   --trajectory LT|ST|T1|T2|FILE --n N --seed S --camera rendered|projection
+#                                 (with a preset: N = 3 and the projection camera unless given, what fits
+#                                 PX4 SITL in real time on 2 cores; docs/PX4.md)
 #   --heading goal|velocity|hold  --mount locked|follow|rigid  --set name=value (repeatable)
 #   --out DIR                     output directory (default runs/px4-<date-time>, a new one per run)
 #   --overwrite                   reuse a DIR that is not empty, replacing the run in it
@@ -19,16 +21,17 @@
 # Starts one Micro XRCE-DDS Agent (UDP on 127.0.0.1), N PX4 SITL instances (px4 -i <i>, SIH, each on the
 # ground below its Eq. 11 take-off point), N bridges (flycam-px4-bridge), the scene node (cameras,
 # target, proximity readings, ground truth, /clock), the recorder and the N unchanged agents. Always
-# free-running (lockstep: false; PX4 runs in real time); the scenario's step_timeout defaults to 1 s here
-# (a bridge holds position when its agent is silent that long; --set step_timeout=... to change).
+# free-running (lockstep: false; PX4 runs in real time); the scenario's step_timeout defaults to 0.8 s here
+# (a bridge commands a position hold when its agent is silent that long; --set step_timeout=... to change).
 # The vehicles take off, the run starts once all hover at their take-off points, they land at its end;
 # Ctrl-C lands every vehicle, then stops every process this script started, by PID.
 #
 # Writes DIR/scenario.yaml, DIR/bag/ (rosbag2 MCAP), DIR/logs/<process>.log, DIR/px4/<i>/ (each PX4
-# instance's working folder; with --px4-logs its flight logs under log/), DIR/judge/, DIR/summary.json and
-# DIR/logs/cpu.json (CPU per role during the run). Needs PX4 (launch_scripts/px4_env.sh says what is
-# missing; docs/PX4.md says how to install it). Exit status: 0 on a complete run, 2 on a bad option or
-# scenario or without PX4, 1 when a process failed, 130 when interrupted.
+# instance's working folder; with --px4-logs its flight logs under log/), DIR/judge/, DIR/summary.json,
+# DIR/logs/cpu.json (CPU per role during the run) and DIR/logs/pids (name and PID of every process it
+# started). Needs PX4 (launch_scripts/px4_env.sh says what is missing; docs/PX4.md says how to install
+# it). Exit status: 0 on a complete run, 2 on a bad option or scenario or without PX4, 1 when a process
+# failed, 130 when interrupted.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -40,7 +43,7 @@ source "$ROOT/launch_scripts/px4_env.sh"
 usage() { awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "${BASH_SOURCE[0]}"; }
 die() { echo "run_px4: error: $*" >&2; exit 2; }
 
-scenario_args=(--set lockstep=false --set step_timeout=1.0)
+scenario_args=(--set lockstep=false --set step_timeout=0.8)
 out=""
 overwrite=0
 start_timeout=300.0
@@ -65,6 +68,19 @@ while [ $# -gt 0 ]; do
     *) die "unknown option $1 (see --help)" ;;
   esac
 done
+# a preset (not a scenario file): the size and camera that fit real time on a small machine, unless given
+scenario_file=0 n_given=0 camera_given=0
+for ((a = 0; a < ${#scenario_args[@]}; a += 2)); do
+  case "${scenario_args[$a]}" in
+    --scenario) [ -f "${scenario_args[$((a + 1))]}" ] && scenario_file=1 ;;
+    --n) n_given=1 ;;
+    --camera) camera_given=1 ;;
+  esac
+done
+if [ "$scenario_file" -eq 0 ]; then
+  [ "$n_given" -eq 1 ] || scenario_args=(--n 3 "${scenario_args[@]}")
+  [ "$camera_given" -eq 1 ] || scenario_args=(--camera projection "${scenario_args[@]}")
+fi
 [[ "$land_timeout" =~ ^[0-9]+$ ]] || die "--land-timeout must be whole seconds, got $land_timeout"
 [[ "$render_workers" =~ ^[0-9]+$ ]] || die "--render-workers must be a whole number >= 0, got $render_workers"
 python -c "import sys; v = float(sys.argv[1]); sys.exit(0 if v > 0 else 1)" "$start_timeout" 2>/dev/null \
@@ -224,6 +240,7 @@ done
 start scene python -m flycam_px4.ros.scene "${ros[@]}" -p "start_timeout:=$start_timeout" \
   -p "render_workers:=$render_workers"
 scene_pid="$(pid_of scene)"
+for idx in "${!names[@]}"; do echo "${names[$idx]} ${pids[$idx]}"; done >"$out/logs/pids"  # who is who (tests, users)
 named=()
 for idx in "${!names[@]}"; do
   case "${names[$idx]}" in

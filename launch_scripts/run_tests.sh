@@ -6,6 +6,9 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=env.sh
 source "$ROOT/launch_scripts/env.sh"
+# PX4 on the paths when it is installed (the SITL tests in test/px4 run with make test-px4 only)
+# shellcheck source=px4_env.sh
+source "$ROOT/launch_scripts/px4_env.sh"
 cd "$ROOT"
 echo "flycam tests: ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE"
 set +e

@@ -14,7 +14,7 @@ REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
 
 
-def test_colcon_builds_all_four_packages(tmp_path: pathlib.Path) -> None:
+def test_colcon_builds_all_five_packages(tmp_path: pathlib.Path) -> None:
     colcon = pathlib.Path(sys.executable).with_name("colcon")
     install = tmp_path / "install"
     cmd = [
@@ -24,8 +24,8 @@ def test_colcon_builds_all_four_packages(tmp_path: pathlib.Path) -> None:
     ]
     result = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert "4 packages finished" in result.stdout
-    for name in ("flycam_msgs", "flycam_agent", "flycam_world", "flycam_tools"):
+    assert "5 packages finished" in result.stdout
+    for name in ("flycam_msgs", "flycam_agent", "flycam_world", "flycam_tools", "flycam_px4"):
         marker = install / name / "share" / "ament_index" / "resource_index" / "packages" / name
         assert marker.is_file(), f"{name} not installed by colcon"
     # the colcon-built message package is importable and usable from a fresh interpreter

@@ -17,7 +17,7 @@ import pytest
 from flycam_agent.common import contract
 
 SRC = pathlib.Path(__file__).resolve().parents[2] / "src"
-PACKAGES = ("flycam_agent", "flycam_world", "flycam_tools")
+PACKAGES = ("flycam_agent", "flycam_world", "flycam_tools", "flycam_px4")
 
 # layer name -> module name pattern (first match wins)
 LAYERS: list[tuple[str, str]] = [
@@ -31,7 +31,10 @@ LAYERS: list[tuple[str, str]] = [
     ("world-backends", r"flycam_world\.backends"),
     ("world-node", r"flycam_world\.ros(\..*)?"),
     ("tools", r"flycam_tools(\..*)?"),
-    ("package", r"flycam_(agent|world|tools)"),
+    ("px4-core", r"flycam_px4\.core(\..*)?"),
+    ("px4-cli", r"flycam_px4\.homes_cli"),
+    ("px4-node", r"flycam_px4\.ros(\..*)?"),
+    ("package", r"flycam_(agent|world|tools|px4)"),
 ]
 # layer -> the layers it may import (besides itself)
 ALLOWED: dict[str, set[str]] = {
@@ -45,6 +48,11 @@ ALLOWED: dict[str, set[str]] = {
     "world-backends": {"common", "world-core", "world-pybullet", "world-kinematic"},
     "world-node": {"common", "world-core", "world-backends", "ros-edge"},
     "tools": {"common", "agent-core", "ros-edge", "world-core", "world-backends"},
+    # the PX4 bridge is a drone-side "world": it uses the contract, the ROS edge and the pure world core
+    # (goals, mount, odometry types); its scene node hosts a world through the world node, by backend
+    "px4-core": {"common", "world-core"},
+    "px4-cli": {"common", "px4-core"},
+    "px4-node": {"common", "ros-edge", "world-core", "world-backends", "world-node", "px4-core"},
     "package": set(),
 }
 # The world implementations are hosted by name (world-backends): neither the world node nor the tools
@@ -179,3 +187,37 @@ def test_contract_codes_are_the_msg_constants(msg: str, codes: type) -> None:
     assert constants, f"no constants read from {msg}.msg"
     assert {code.name: int(code.value) for code in codes} == constants  # type: ignore[attr-defined]
     assert contract.MISSING_DETECTION not in _msg_constants("Detection").values()
+
+
+def _all_import_roots(path: pathlib.Path) -> set[str]:
+    """The top-level names of every module ``path`` imports (flycam or not, module- and function-level)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    roots: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            roots.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            roots.add(node.module.split(".")[0])
+    return roots
+
+
+def test_the_agent_imports_nothing_of_px4() -> None:
+    """The agents fly PX4 unchanged: no module of flycam_agent imports px4_msgs or flycam_px4, and loading
+    the agent node pulls in neither."""
+    import subprocess
+    import sys
+
+    wrong = sorted(f"{path.relative_to(SRC)} imports {root}" for path in (SRC / "flycam_agent").rglob("*.py")
+                   for root in _all_import_roots(path) & {"px4_msgs", "flycam_px4"})
+    assert not wrong, "\n".join(wrong)
+    code = ("import sys, flycam_agent.ros.node, flycam_agent.core.scheduler, flycam_agent.core.agent; "
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('px4_msgs', 'flycam_px4')]; "
+            "print(bad); sys.exit(1 if bad else 0)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_the_px4_check_sees_a_px4_import(tmp_path: pathlib.Path) -> None:
+    path = tmp_path / "mod.py"
+    path.write_text("def f():\n    from px4_msgs.msg import VehicleOdometry\n    import flycam_px4.core.frames\n")
+    assert _all_import_roots(path) == {"px4_msgs", "flycam_px4"}

@@ -1,4 +1,4 @@
-"""The four packages are valid ROS 2 packages and their entry points exist."""
+"""The five packages are valid ROS 2 packages and their entry points exist."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from catkin_pkg.package import parse_package
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
-PACKAGES = ["flycam_msgs", "flycam_agent", "flycam_world", "flycam_tools"]
+PACKAGES = ["flycam_msgs", "flycam_agent", "flycam_world", "flycam_tools", "flycam_px4"]
 
 
 @pytest.mark.parametrize("name", PACKAGES)
