@@ -141,11 +141,11 @@ def test_goals_are_flown_from_the_takeoff_point_and_a_silent_agent_gets_a_positi
     origin = run.mission.origin_ned
     assert origin is not None
     run.mission.on_clock(0, run.now)
-    assert run.mission.on_goal(_goal(0.08), 0, run.now)
+    assert run.mission.on_goal(_goal(0.08), 0, run.now, due=run.now + TICK)
     out = run.tick()
     assert run.mission.phase is Phase.RUNNING and out.setpoint is not None
     assert np.allclose(out.setpoint.velocity_ned, [0.0, 2.0, 0.0])  # east feed-forward
-    assert out.setpoint.position_ned[1] == pytest.approx(origin[1] + 0.08 + 2.0 * DK, abs=0.09)
+    assert out.setpoint.position_ned[1] == pytest.approx(origin[1] + 0.08, abs=1e-9)  # the goal, when it is due
     run.tick(0.9)
     assert run.mission.phase is Phase.RUNNING  # 0.95 s of silence: still its last goal (held after 0.5 s)
     run.tick(0.2)
@@ -254,3 +254,35 @@ def test_bad_config_is_one_line(bad: dict[str, float]) -> None:
     with pytest.raises(ValueError, match="MissionConfig") as info:
         MissionConfig(**{"altitude": 10.0, "takeoff_yaw": 0.0, **bad})
     assert "\n" not in str(info.value)
+
+
+def test_the_rolling_start_passes_the_takeoff_point_at_step_0_at_the_start_velocity() -> None:
+    run = Run(run_in_velocity=(0.0, 2.0, 0.0), run_in_acceleration=1.0)  # 2 m/s east, reached in 2 s over 2 m
+    run.until(Phase.READY)
+    origin = run.mission.origin_ned
+    assert origin is not None
+    hover = run.mission.hover_ned()
+    assert np.allclose(hover, origin - np.array([0.0, 2.0, 0.0]))  # waits 2 m behind its take-off point
+    assert np.linalg.norm(run.vehicle.position - hover) <= 0.3  # and was ready there
+    start = run.now + 3.5
+    run.mission.on_start(start, run.now)
+    assert np.allclose(run.mission.run_in_setpoint(start - 2.5).position_ned, hover)  # before the run-in
+    half = run.mission.run_in_setpoint(start - 1.0)
+    assert np.allclose(half.position_ned, hover + [0.0, 0.5, 0.0]) and np.allclose(half.velocity_ned, [0, 1, 0])
+    assert half.acceleration_ned is not None and np.allclose(half.acceleration_ned, [0.0, 1.0, 0.0])
+    at = run.mission.run_in_setpoint(start)
+    assert np.allclose(at.position_ned, origin) and np.allclose(at.velocity_ned, [0.0, 2.0, 0.0])
+    after = run.mission.run_in_setpoint(start + 0.5)  # no goal yet: on at the start velocity
+    assert np.allclose(after.position_ned, origin + [0.0, 1.0, 0.0])
+    run.tick(0.1)
+    assert any("start announced: step 0 in 3.50 s; run-in of 2.00 s to 2 m/s" in line for _, line in run.logs)
+
+
+def test_a_standing_start_waits_at_the_takeoff_point() -> None:
+    run = Run()
+    run.until(Phase.READY)
+    run.mission.on_start(run.now + 1.5, run.now)
+    assert run.mission.origin_ned is not None
+    assert np.allclose(run.mission.run_in_setpoint(run.now + 2.0).position_ned, run.mission.origin_ned)
+    with pytest.raises(ValueError, match="run_in_acceleration"):
+        MissionConfig(altitude=10.0, takeoff_yaw=0.0, run_in_velocity=(1.0, 0.0, 0.0))

@@ -26,30 +26,40 @@ def test_a_goal_becomes_a_ned_setpoint_from_the_takeoff_point() -> None:
     assert setpoint.yaw == pytest.approx(0.0)  # heading north
 
 
-def test_the_stream_moves_a_goal_on_as_the_simulated_worlds_do_then_holds() -> None:
+def test_the_stream_moves_a_goal_on_from_the_time_it_is_due_then_holds() -> None:
     stream = GoalStream(DK)
     assert stream.current(0.0) is None and stream.silence(0.0) == math.inf
     goal = _goal()
-    assert stream.on_goal(goal, step=10, clock_step=10, now=100.0)
-    for elapsed_steps in (0, 1, 5, 12, 13, 40):
-        now = 100.0 + elapsed_steps * DK + 0.001
-        expected = kept_goal(goal, elapsed_steps, DK)
+    assert stream.on_goal(goal, step=10, due=100.04, now=100.0)  # due one period after its odometry's sample
+    for now in (100.0, 100.04, 100.2, 100.5 - DK):
+        current = stream.current(now)
+        assert current is not None
+        assert np.allclose(current.position, goal.position + goal.velocity * (now - 100.04))  # on the moving line
+        assert np.allclose(current.velocity, goal.velocity)
+    for seconds in (12, 13, 40):  # whole steps after its due time: what the worlds' kept goal flies
+        now = 100.04 + seconds * DK
+        expected = kept_goal(goal, seconds, DK)
         current = stream.current(now)
         assert current is not None
         assert np.allclose(current.position, expected.position) and np.allclose(current.velocity, expected.velocity)
-    held = stream.current(100.0 + 40 * DK)
+    held = stream.current(100.04 + 40 * DK)
     assert held is not None and np.allclose(held.velocity, 0.0)
-    assert held.position[0] == pytest.approx(1.0 + 2.0 * 0.48)  # moved on for 0.5 s (12 steps), then held
+    assert held.position[0] == pytest.approx(1.0 + 2.0 * 12 * DK)  # moved on for 0.5 s (12 steps), then held
 
 
-def test_a_goal_already_late_is_moved_on_from_its_own_step_and_older_ones_are_dropped() -> None:
+def test_older_goals_are_dropped_and_the_feed_forward_acceleration_is_the_velocity_rate() -> None:
     stream = GoalStream(DK)
-    assert stream.on_goal(_goal(x=1.0), step=20, clock_step=22, now=50.0)  # arrives 2 steps after its step
-    current = stream.current(50.0)
-    assert current is not None and current.position[0] == pytest.approx(1.0 + 2.0 * 2 * DK)
-    assert not stream.on_goal(_goal(x=9.0), step=19, clock_step=22, now=50.01)  # older than the freshest
+    assert stream.on_goal(_goal(x=1.0, vx=2.0), step=20, due=50.0, now=50.0)
+    assert not stream.on_goal(_goal(x=9.0), step=19, due=49.96, now=50.01)  # older than the freshest
     assert stream.stale == 1 and stream.step == 20
     assert stream.silence(50.02) == pytest.approx(0.01)  # a stale goal still says the agent is alive
+    assert np.allclose(stream.acceleration_at(50.0), 0.0)
+    for k in range(1, 30):  # the feed-forward velocity grows by 0.04 m/s per step: 1 m/s^2
+        stream.on_goal(_goal(vx=2.0 + 0.04 * k), step=20 + k, due=50.0 + k * DK, now=50.0 + k * DK)
+    assert np.allclose(stream.acceleration_at(50.0 + 29 * DK), [1.0, 0.0, 0.0], atol=1e-3)
+    assert np.allclose(stream.acceleration_at(50.0 + 29 * DK + 0.6), 0.0)  # a held goal has none
+    stream.on_goal(_goal(vx=9.0), step=60, due=60.0, now=60.0)  # 11 steps later: no rate from that gap
+    assert np.allclose(stream.acceleration_at(60.0), 0.0)
 
 
 def test_geofence_clamps_onto_the_circle_and_stops() -> None:

@@ -123,3 +123,22 @@ def test_the_host_waits_for_the_bridges_and_ticks_the_clock_before_sensing() -> 
     assert steps == ["clock 0 (source polled 0 times)", "observation 0", "clock 1 (source polled 1 times)",
                      "observation 1"]  # the clock of a step goes out before that step's poses are read
     world.close()  # type: ignore[attr-defined]
+
+
+def test_a_start_lead_announces_step_0_and_starts_it_that_much_later() -> None:
+    world, _source = _world()
+    port = Port()
+    now = [100.0]
+    announced: list[float] = []
+    host = WorldHost(world, port, lockstep=False, need_recorder=False, step_timeout=1.0,  # type: ignore[arg-type]
+                     start_timeout=5.0, start_lead=3.5, announce_start=announced.append, clock=lambda: now[0])
+    for i in range(1, N + 1):
+        host.on_ready(f"fc{i}")
+    assert not host.check_start() and announced == [3.5] and host.start_at == 103.5
+    assert any("step 0 in 3.50 s" in event for event in port.events)
+    now[0] = 103.4
+    assert not host.check_start() and not host.running
+    now[0] = 103.5
+    assert host.check_start() and host.running and announced == [3.5]
+    assert [e for e in port.events if e.startswith("observation")] == ["observation 0"]
+    world.close()  # type: ignore[attr-defined]

@@ -147,6 +147,8 @@ class Px4Odometry:
         velocity_frame: ``VELOCITY_FRAME_*``: NED or body FRD.
         velocity: [m/s] in ``velocity_frame`` axes.
         angular_velocity_frd: [rad/s], body FRD axes.
+        timestamp_sample_us: PX4's ``timestamp_sample`` [us]: when the estimate is valid (same time base as
+            ``timestamp``; 0: not given).
     """
 
     timestamp_us: int
@@ -156,6 +158,7 @@ class Px4Odometry:
     velocity_frame: int
     velocity: FloatArray
     angular_velocity_frd: FloatArray
+    timestamp_sample_us: int = 0
 
     def checked(self) -> Px4Odometry:
         """This sample if flycam can use it; :class:`FrameError` (one line naming the field) otherwise."""

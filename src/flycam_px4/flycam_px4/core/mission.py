@@ -14,10 +14,13 @@ wall-clock rate and sends what it returns: vehicle commands and the setpoint to 
     take-off yaw. The setpoint is that point; the bridge asks for offboard mode and arming (again every
     ``command_retry`` seconds) until PX4 reports both.
 ``climbing``
-    flying to the take-off point; once within ``position_tolerance`` and slower than
+    flying to the hover point (the take-off point, or with a rolling start the point ``run_in_distance``
+    behind it, :class:`~flycam_px4.core.plan.RunIn`); once within ``position_tolerance`` and slower than
     ``speed_tolerance`` for ``settle_time`` seconds: ``ready`` (the bridge announces it once).
 ``ready``
-    holding the take-off point until the agent's first goal.
+    holding the hover point; once the start of the run is announced (:meth:`Mission.on_start`, the wall
+    time of step 0), the run-in: accelerating along the start velocity so as to pass the take-off point
+    at step 0 at the start velocity, then on at that velocity until the agent's first goal.
 ``running``
     streaming the agent's goals (:class:`~flycam_px4.core.setpoints.GoalStream`, within the geofence).
 ``holding``
@@ -39,13 +42,13 @@ Times are the caller's monotonic wall clock [s]. Positions in PX4's local NED fr
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
 
 from flycam_agent.common.geometry import FloatArray
-from flycam_px4.core.frames import ned_to_enu
+from flycam_px4.core.frames import enu_to_ned, ned_to_enu
 from flycam_px4.core.setpoints import GoalStream, Setpoint, fenced, hold_setpoint, setpoint_of_goal
 from flycam_world.core.world import DroneGoal
 
@@ -159,6 +162,10 @@ class MissionConfig:
         geofence_margin: [m].
         land_timeout: [s] from the land request to landed; then the mission reports it and stops.
         end_grace: [s] after the mission clock reaches the run's last step, the vehicle lands.
+        run_in_velocity: the start velocity v(0) [m/s, NED] the vehicle has at step 0 (rolling start).
+        run_in_acceleration: [m/s^2] of the run-in (> 0 when ``run_in_velocity`` is not zero).
+        acceleration_feedforward: send the goals' feed-forward velocity's rate of change as the setpoint's
+            acceleration (:meth:`GoalStream.acceleration_at`); False: none.
     """
 
     altitude: float
@@ -176,6 +183,9 @@ class MissionConfig:
     geofence_margin: float = 5.0
     land_timeout: float = 60.0
     end_grace: float = 0.5
+    run_in_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    run_in_acceleration: float = 0.0
+    acceleration_feedforward: bool = True
 
     def __post_init__(self) -> None:
         positive = ("altitude", "position_tolerance", "speed_tolerance", "command_retry", "arm_timeout",
@@ -191,6 +201,21 @@ class MissionConfig:
                 raise ValueError(f"MissionConfig.{name} must be a finite number, got {value!r}")
         if min(self.settle_time, self.offboard_warmup, self.geofence_margin, self.end_grace) < 0:
             raise ValueError("MissionConfig.settle_time, offboard_warmup, geofence_margin and end_grace must be >= 0")
+        velocity = tuple(float(v) for v in self.run_in_velocity)
+        if len(velocity) != 3 or not all(math.isfinite(v) for v in velocity):
+            raise ValueError(f"MissionConfig.run_in_velocity must be 3 finite numbers [m/s], got "
+                             f"{self.run_in_velocity!r}")
+        object.__setattr__(self, "run_in_velocity", velocity)
+        speed = math.hypot(*velocity)
+        if speed > 0 and not (math.isfinite(self.run_in_acceleration) and self.run_in_acceleration > 0):
+            raise ValueError(f"MissionConfig.run_in_acceleration must be > 0 with a run-in velocity, got "
+                             f"{self.run_in_acceleration!r}")
+
+    @property
+    def run_in_duration(self) -> float:
+        """[s] of the run-in's acceleration (0: a standing start)."""
+        speed = math.hypot(*self.run_in_velocity)
+        return speed / self.run_in_acceleration if speed > 0 else 0.0
 
 
 @dataclass
@@ -235,6 +260,7 @@ class Mission:
         self.ground_ned: FloatArray | None = None
         self.hold_ned: FloatArray | None = None
         self.clock_step = -1
+        self.start_time: float | None = None  # wall time of step 0 once announced
         self.last_step = last_step
         self._last_step_time: float | None = None
         self.end_reason = ""
@@ -260,14 +286,28 @@ class Mission:
         self.yaw = float(yaw)
         self.odometry_time = now
 
+    def on_start(self, start_time: float, now: float) -> None:
+        """At wall time ``now`` [s]: the run's step 0 will be at ``start_time`` [s] (the world's announcement)."""
+        if self.start_time is None:
+            self.start_time = float(start_time)
+            lead = self.start_time - now
+            duration = self.config.run_in_duration
+            speed = math.hypot(*self.config.run_in_velocity)
+            self._log("info", f"start announced: step 0 in {lead:.2f} s"
+                              + (f"; run-in of {duration:.2f} s to {speed:g} m/s" if duration else ""))
+
     def on_land_detected(self, landed: bool) -> None:
         self.landed = bool(landed)
 
-    def on_goal(self, goal: DroneGoal, step: int, now: float) -> bool:
-        """The agent's goal of ``step``; False when it is not flown (stale, or not airborne under the bridge)."""
+    def on_goal(self, goal: DroneGoal, step: int, now: float, *, due: float | None = None) -> bool:
+        """The agent's goal of ``step`` arriving at ``now`` [s], its position due at ``due`` [s] (one control period
+        after the sample time of the odometry of ``step``; None: on arrival, moved on by the steps the mission
+        clock is past ``step``). False when it is not flown (stale, or not airborne under the bridge)."""
         if self.phase not in (Phase.READY, Phase.RUNNING, Phase.HOLDING):
             return False
-        taken = self.stream.on_goal(goal, step, max(self.clock_step, step), now)
+        if due is None:
+            due = now - max(0, self.clock_step - step) * self.stream.control_period
+        taken = self.stream.on_goal(goal, step, due, now)
         if self.phase is not Phase.RUNNING:
             if self.phase is Phase.HOLDING:
                 self._log("info", f"agent heard again (goal of step {step}): following its goals")
@@ -375,7 +415,7 @@ class Mission:
                 self._last_command = -math.inf
         if self.phase is Phase.ARMING:
             assert self.origin_ned is not None and status is not None
-            out.setpoint = hold_setpoint(self.origin_ned, cfg.takeoff_yaw)
+            out.setpoint = hold_setpoint(self.hover_ned(), cfg.takeoff_yaw)
             if status.nav_state == NAV_STATE_OFFBOARD and status.armed:
                 self._log("info", "offboard and armed: climbing")
                 self._enter(Phase.CLIMBING, now)
@@ -388,9 +428,9 @@ class Mission:
                 if not status.armed:
                     out.commands.append(Command.arm())
         if self.phase is Phase.CLIMBING:
-            assert self.origin_ned is not None and self.position is not None
-            out.setpoint = hold_setpoint(self.origin_ned, cfg.takeoff_yaw)
-            near = (float(np.linalg.norm(self.position - self.origin_ned)) <= cfg.position_tolerance
+            assert self.position is not None
+            out.setpoint = hold_setpoint(self.hover_ned(), cfg.takeoff_yaw)
+            near = (float(np.linalg.norm(self.position - self.hover_ned())) <= cfg.position_tolerance
                     and float(np.linalg.norm(self.velocity)) <= cfg.speed_tolerance)
             if not near:
                 self._settled_since = None
@@ -403,8 +443,7 @@ class Mission:
             elif now - self._phase_since > cfg.climb_timeout:
                 self.request_land(f"not at the take-off point after {cfg.climb_timeout:g} s", now)
         if self.phase is Phase.READY:
-            assert self.origin_ned is not None
-            out.setpoint = hold_setpoint(self.origin_ned, cfg.takeoff_yaw)
+            out.setpoint = self.run_in_setpoint(now)
         if self.phase is Phase.RUNNING and self.stream.silence(now) > cfg.silence_timeout:
             assert self.position is not None
             self.hold_ned = self.position.copy()
@@ -445,12 +484,42 @@ class Mission:
         assert self.origin_ned is not None
         return self.origin_ned
 
+    def hover_ned(self) -> FloatArray:
+        """Where the vehicle waits for the run [m, NED]: the take-off point, less the run-in distance."""
+        cfg = self.config
+        velocity = np.array(cfg.run_in_velocity)
+        return self._origin() - velocity * (0.5 * cfg.run_in_duration)
+
+    def run_in_setpoint(self, now: float) -> Setpoint:
+        """Before the first goal: hold the hover point; once the start is announced, the run-in (accelerate at
+        ``run_in_acceleration`` so as to pass the take-off point at step 0 at ``run_in_velocity``, then on at
+        that velocity)."""
+        cfg = self.config
+        hover = self.hover_ned()
+        duration = cfg.run_in_duration
+        if self.start_time is None or duration == 0.0:
+            return hold_setpoint(hover, cfg.takeoff_yaw)
+        velocity = np.array(cfg.run_in_velocity)
+        since = now - (self.start_time - duration)  # [s] into the run-in
+        if since <= 0.0:
+            return hold_setpoint(hover, cfg.takeoff_yaw)
+        if since <= duration:
+            direction = velocity / math.hypot(*velocity)
+            a = cfg.run_in_acceleration
+            return Setpoint(position_ned=hover + direction * (0.5 * a * since * since),
+                            velocity_ned=direction * a * since, yaw=cfg.takeoff_yaw, acceleration_ned=direction * a)
+        return Setpoint(position_ned=self._origin() + velocity * (since - duration), velocity_ned=velocity,
+                        yaw=cfg.takeoff_yaw, acceleration_ned=np.zeros(3))
+
     def goal_setpoint(self, now: float) -> Setpoint:
         goal = self.stream.current(now)
         origin = self._origin()
         if goal is None:
             return hold_setpoint(origin, self.config.takeoff_yaw)
-        setpoint, clamped = fenced(setpoint_of_goal(goal, origin, self.yaw), origin, self.config.geofence_radius)
+        setpoint = setpoint_of_goal(goal, origin, self.yaw)
+        if self.config.acceleration_feedforward:
+            setpoint = replace(setpoint, acceleration_ned=enu_to_ned(self.stream.acceleration_at(now)))
+        setpoint, clamped = fenced(setpoint, origin, self.config.geofence_radius)
         if clamped and not self._fence_clamped:
             self._log("warning", f"goal outside the geofence ({self.config.geofence_radius:g} m around the take-off "
                                  f"point): clamped onto it")

@@ -23,7 +23,12 @@ from flycam_world.core.mount import CameraMount
 from flycam_world.core.trajectories import load_trajectory
 from flycam_world.core.world import formation_positions, takeoff_yaw
 
-__all__ = ["DronePlan", "drone_plans"]
+__all__ = ["RUN_IN_ACCELERATION", "START_MARGIN_S", "DronePlan", "RunIn", "drone_plans", "run_in"]
+
+RUN_IN_ACCELERATION = 1.0
+"""[m/s^2] the rolling start's acceleration (a gentle 0.1 g): 2 s and 2 m to reach the paper's 2 m/s."""
+START_MARGIN_S = 1.5
+"""[s] from the start announcement to the beginning of the run-in: time for every bridge to hear it."""
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,41 @@ class DronePlan:
     def takeoff_yaw_ned(self) -> float:
         """The take-off yaw as PX4 takes it [rad, from north towards east]."""
         return wrap_angle(math.pi / 2.0 - self.takeoff_yaw_enu)
+
+
+@dataclass(frozen=True)
+class RunIn:
+    """The rolling start: every vehicle passes its take-off point at step 0 moving at the start velocity.
+
+    A simulated world starts its drones at ``x_i(0)`` already moving at ``v(0) = (start_speed, 0, 0)``
+    (SPEC 1, the agents' own ``v_i(0)``); a vehicle hovering there at step 0 would contradict the
+    agents' start velocity (a stopped start, Fig. 9's 0 m/s, which costs views on T1). So each
+    vehicle hovers ``distance`` metres behind its take-off point and accelerates at ``acceleration``
+    along the start velocity for ``duration`` seconds, timed to pass the take-off point at step 0.
+
+    Attributes:
+        velocity_enu: v(0) [m/s, ENU].
+        acceleration: [m/s^2] (0 when the start speed is 0: no run-in).
+        duration: [s] of the acceleration.
+        distance: [m] from the hover point to the take-off point.
+        lead: [s] from the start announcement to step 0 (``duration`` + :data:`START_MARGIN_S`).
+    """
+
+    velocity_enu: FloatArray
+    acceleration: float
+    duration: float
+    distance: float
+    lead: float
+
+
+def run_in(scenario: Scenario) -> RunIn:
+    """The rolling start of ``scenario`` (:class:`RunIn`)."""
+    speed = float(scenario.start_speed)
+    if speed <= 0.0:
+        return RunIn(velocity_enu=np.zeros(3), acceleration=0.0, duration=0.0, distance=0.0, lead=START_MARGIN_S)
+    duration = speed / RUN_IN_ACCELERATION
+    return RunIn(velocity_enu=np.array([speed, 0.0, 0.0]), acceleration=RUN_IN_ACCELERATION, duration=duration,
+                 distance=0.5 * speed * duration, lead=duration + START_MARGIN_S)
 
 
 def drone_plans(scenario: Scenario) -> dict[int, DronePlan]:

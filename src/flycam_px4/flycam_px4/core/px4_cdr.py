@@ -50,5 +50,5 @@ def decode_vehicle_odometry(data: bytes | bytearray | memoryview) -> Px4Odometry
     return Px4Odometry(
         timestamp_us=int(f[0]), pose_frame=int(f[2]), position_ned=np.array(f[3:6], dtype=float),
         q_wxyz=np.array(f[6:10], dtype=float), velocity_frame=int(f[10]), velocity=np.array(f[11:14], dtype=float),
-        angular_velocity_frd=np.array(f[14:17], dtype=float),
+        angular_velocity_frd=np.array(f[14:17], dtype=float), timestamp_sample_us=int(f[1]),
     )

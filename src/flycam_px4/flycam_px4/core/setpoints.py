@@ -6,12 +6,18 @@ axis. PX4's ``TrajectorySetpoint`` takes the same three in its local NED frame: 
 yaw. :func:`setpoint_of_goal` converts one into the other; the take-off point ``origin_ned`` is where
 the odometry frame sits in PX4's local frame.
 
-Between goals (:class:`GoalStream`): the bridge streams the freshest goal the way the simulated worlds
-fly a goal that is not renewed (docs/DESIGN.md, "Goals"; :func:`~flycam_world.core.world.kept_goal`):
-a goal of step j, ``age`` control periods after its step, is moved on along its feed-forward velocity
-(``x_g + v age dk``) for at most 0.5 s, then held with velocity 0. A goal's step is placed in wall
-time when it arrives: the goal of step j that arrives while the mission clock is at step c is due at
-``arrival - (c - j) dk``, so a goal that is already late when it comes is moved on from its own step.
+Between goals (:class:`GoalStream`): a goal says where the drone should be one control period after
+the odometry it was computed from, and how fast it should move. The bridge streams it as a flight
+controller keeps a trajectory setpoint, the way the simulated worlds fly a goal
+(docs/DESIGN.md, "Goals"; :func:`~flycam_world.core.world.kept_goal`), but in continuous time: the
+reference of a goal due at time ``t_g`` is ``x_g + v (t - t_g)`` with velocity ``v``, for up to 0.5 s
+past ``t_g`` (in whole control periods, 0.48 s, as the worlds count it), then the point reached, held
+(velocity 0): at whole steps after ``t_g`` exactly the worlds' kept goal. A goal is due one control period after the
+*sample time* of the odometry it was computed from (the bridge knows it: it sent that odometry), so
+the time the odometry and the goal spend on their way (measured: 100-200 ms on a loaded 2-core
+machine) moves the reference on instead of leaving it behind the vehicle, where PX4's position
+loop would pull back against the feed-forward velocity (measured: a steady 0.3 m/s short of a
+3 m/s feed-forward with the goal taken as due on arrival).
 
 Geofence (:func:`fenced`): no setpoint further than ``radius`` [m] horizontally from the take-off point
 (clamped onto the fence, velocity 0).
@@ -26,11 +32,16 @@ import numpy as np
 
 from flycam_agent.common.geometry import FloatArray
 from flycam_px4.core.frames import enu_to_ned, yaw_ned_of_heading
-from flycam_world.core.world import DroneGoal, kept_goal
+from flycam_world.core.world import GOAL_EXTRAPOLATION_LIMIT_S, DroneGoal
 
-__all__ = ["GoalStream", "Setpoint", "fenced", "hold_setpoint", "setpoint_of_goal"]
+__all__ = ["ACCELERATION_GAP_STEPS", "ACCELERATION_SMOOTHING", "GoalStream", "Setpoint", "fenced", "hold_setpoint",
+           "setpoint_of_goal"]
 
-_AGE_EPS = 1e-9  # a goal exactly one period old is one step old
+ACCELERATION_SMOOTHING = 0.25
+"""Weight of the newest goal in the exponential mean of the feed-forward velocity's rate of change."""
+ACCELERATION_GAP_STEPS = 5
+"""Goals further apart than this many steps give no rate (the mean starts again from 0)."""
+
 
 
 @dataclass(frozen=True)
@@ -41,11 +52,14 @@ class Setpoint:
         position_ned: [m], PX4 local NED frame.
         velocity_ned: feed-forward velocity [m/s], NED axes.
         yaw: [rad], from north towards east, in [-pi, pi).
+        acceleration_ned: feed-forward acceleration [m/s^2], NED axes; None: not given (the goals give
+            none, as the simulated worlds' controllers take none).
     """
 
     position_ned: FloatArray
     velocity_ned: FloatArray
     yaw: float
+    acceleration_ned: FloatArray | None = None
 
 
 def setpoint_of_goal(goal: DroneGoal, origin_ned: FloatArray, fallback_yaw: float) -> Setpoint:
@@ -79,7 +93,7 @@ def fenced(setpoint: Setpoint, origin_ned: FloatArray, radius: float) -> tuple[S
 
 
 class GoalStream:
-    """The freshest goal of one drone and the goal it stands for at any later time (module docstring).
+    """The freshest goal of one drone and the reference it stands for at any later time (module docstring).
 
     Args:
         control_period: dk [s].
@@ -91,36 +105,51 @@ class GoalStream:
         self.control_period = control_period
         self.goal: DroneGoal | None = None
         self.step = -1  # the freshest goal's step
-        self.due = 0.0  # [s] wall time at which that goal's step began
+        self.due = 0.0  # [s] wall time at which the freshest goal's position is due
         self.received = -math.inf  # [s] wall time the freshest goal arrived
         self.goals = 0
         self.stale = 0  # goals older than the freshest one (dropped)
+        # [s] how long a goal is moved on: the worlds' limit in whole control periods (kept_goal)
+        self.limit = math.floor(GOAL_EXTRAPOLATION_LIMIT_S / control_period + 1e-9) * control_period
+        #: [m/s^2, ENU] the feed-forward velocity's rate of change over the last goals (exponential mean)
+        self.acceleration = np.zeros(3)
 
-    def on_goal(self, goal: DroneGoal, step: int, clock_step: int, now: float) -> bool:
-        """Take the goal of ``step`` arriving at wall time ``now`` [s] while the mission clock is at
-        ``clock_step``; False (dropped) when a goal of a later step is already in."""
+    def on_goal(self, goal: DroneGoal, step: int, due: float, now: float) -> bool:
+        """Take the goal of ``step`` arriving at wall time ``now`` [s], whose position is due at ``due`` [s];
+        False (dropped) when a goal of a later step is already in."""
         self.received = now  # whatever its step: the agent is alive
         if step < self.step:
             self.stale += 1
             return False
+        if self.goal is not None and 0 < step - self.step <= ACCELERATION_GAP_STEPS:
+            rate = (goal.velocity - self.goal.velocity) / ((step - self.step) * self.control_period)
+            self.acceleration = self.acceleration + ACCELERATION_SMOOTHING * (rate - self.acceleration)
+        elif self.goal is not None:
+            self.acceleration = np.zeros(3)
         self.goal = goal
         self.step = step
-        self.due = now - max(0, clock_step - step) * self.control_period
+        self.due = due
         self.goals += 1
         return True
 
-    def age_steps(self, now: float) -> int:
-        """Whole control periods from the freshest goal's step to wall time ``now`` [s] (0 without a goal)."""
-        if self.goal is None:
-            return 0
-        return max(0, math.floor((now - self.due) / self.control_period + _AGE_EPS))
+    def acceleration_at(self, now: float) -> FloatArray:
+        """Feed-forward acceleration [m/s^2, ENU] at wall time ``now``: the goals' velocity rate of change while
+        the freshest goal is moved on, 0 once it is held."""
+        if self.goal is None or now - self.due >= self.limit:
+            return np.zeros(3)
+        return self.acceleration.copy()
 
     def current(self, now: float) -> DroneGoal | None:
-        """The goal to fly at wall time ``now`` [s]: the freshest one, moved on (:func:`kept_goal`); None before
-        the first goal."""
+        """The reference at wall time ``now`` [s] (module docstring); None before the first goal."""
         if self.goal is None:
             return None
-        return kept_goal(self.goal, self.age_steps(now), self.control_period)
+        goal = self.goal
+        age = now - self.due
+        if age < self.limit:
+            return DroneGoal(position=goal.position + goal.velocity * age, velocity=goal.velocity,
+                             heading=goal.heading)
+        return DroneGoal(position=goal.position + goal.velocity * self.limit, velocity=np.zeros(3),
+                         heading=goal.heading)
 
     def silence(self, now: float) -> float:
         """[s] since the last goal arrived (inf before the first)."""

@@ -14,8 +14,10 @@ Run on the drone's companion computer (in SITL: beside ``px4 -i <i>``), in the d
   ``OffboardControlMode`` streamed at ``stream_rate`` whatever the agent does; a goal that is not
   renewed is moved on along its feed-forward velocity for 0.5 s, then held
   (:mod:`flycam_px4.core.setpoints`), within a geofence.
-- the mission (:mod:`flycam_px4.core.mission`): arm, offboard, climb to the take-off point (Eq. 11),
-  ``/flycam/ready`` (``fc<i>/px4_bridge``) only when there; position hold when the agent is silent for
+- the mission (:mod:`flycam_px4.core.mission`): arm, offboard, climb to the hover point (the take-off
+  point of Eq. 11, less the rolling start's run-in), ``/flycam/ready`` (``fc<i>/px4_bridge``) only when
+  there; on the world's ``/flycam/start`` the run-in, so as to pass the take-off point at step 0 at the
+  start velocity; position hold when the agent is silent for
   the scenario's ``step_timeout``; land at the end of the run, on Ctrl-C / SIGTERM and on
   ``/flycam/land``; a vehicle that leaves offboard mode or reports a failsafe ends this drone's part.
 
@@ -62,20 +64,22 @@ from flycam_agent.common.geometry import quat_to_matrix
 from flycam_agent.common.scenario import ScenarioError
 from flycam_agent.ros import cdr, ros_io
 from flycam_msgs.msg import Goal, StepAck
-from flycam_px4.core.frames import FrameError, Px4Odometry, odometry_from_px4
+from flycam_px4.core.frames import FrameError, Px4Odometry, enu_to_ned, odometry_from_px4
 from flycam_px4.core.mission import Mission, MissionConfig, Phase
-from flycam_px4.core.plan import drone_plans
+from flycam_px4.core.plan import drone_plans, run_in
 from flycam_px4.core.px4_cdr import decode_vehicle_odometry
 from flycam_px4.core.topics import BRIDGE_NODE, DEFAULT_PX4_NAMESPACE, bridge_ready_name, find_topic, px4_namespace
 from flycam_px4.ros import px4_io
 from flycam_world.core.world import DroneGoal
-from flycam_world.ros.node import encode_odometry
+from flycam_world.ros.node import START_TOPIC, encode_odometry
 
 __all__ = ["LAND_TOPIC", "BridgeNode", "main"]
 
 LAND_TOPIC = "/flycam/land"
 """std_msgs/Empty: every bridge that hears it lands its vehicle."""
 DISCOVERY_POLL_S = 0.5
+SAMPLE_TIMES_KEPT = 100
+PLAUSIBLE_SAMPLE_AGE_S = 1.0
 EXIT_LANDED = 0
 EXIT_ENDED = 3
 _NO_TRANSLATION = (0.0, 0.0, 0.0)
@@ -104,13 +108,18 @@ class BridgeNode(Node):
                              f"examples stream 10-50 Hz)")
         fence = float(param("geofence_radius", 1000.0, "[m] no setpoint further than this from the take-off point "
                                                        "horizontally (<= 0: no fence)"))
+        acc_ff = bool(param("acceleration_feedforward", True, "send the goals' velocity rate of change as the "
+                                                              "setpoints' acceleration"))
         plan = drone_plans(self.scenario)[i] if i <= self.scenario.n_cameras else None
         if plan is None:
             raise ValueError(f"drone {i} is not in a formation of n_cameras={self.scenario.n_cameras}")
         self.plan = plan
+        rolling = run_in(self.scenario)
         self.mission = Mission(
             MissionConfig(altitude=self.scenario.altitude, takeoff_yaw=plan.takeoff_yaw_ned,
-                          silence_timeout=self.scenario.step_timeout, geofence_radius=fence),
+                          silence_timeout=self.scenario.step_timeout, geofence_radius=fence,
+                          run_in_velocity=tuple(enu_to_ned(rolling.velocity_enu).tolist()),
+                          run_in_acceleration=rolling.acceleration, acceleration_feedforward=acc_ff),
             control_period=self.scenario.control_period, last_step=self._last_step(),
         )
         self.period_ns = contract.ns_of_step(1, self.scenario.control_period)
@@ -125,12 +134,15 @@ class BridgeNode(Node):
         self.create_subscription(Goal, drone_topic(i, contract.GOAL), self._on_goal, ros_io.STREAM_QOS, raw=True)
         self.create_subscription(Clock, contract.CLOCK_TOPIC, self._on_clock, ros_io.STREAM_QOS, raw=True)
         self.create_subscription(Empty, LAND_TOPIC, self._on_land_topic, ros_io.STREAM_QOS)
+        self.create_subscription(StepAck, START_TOPIC, self._on_start, ros_io.LATCHED_QOS, raw=True)
 
         # the PX4 side, once its topics are in the graph
         self.px4_pubs: dict[str, Any] = {}
         self.odometry_bytes: bytes | None = None
         self.odometry_arrival = 0.0
         self.odometry_sample: Px4Odometry | None = None
+        self.sample_times: dict[int, float] = {}  # step -> when the odometry sent for it was valid [s, monotonic]
+        self.warned_timesync = False
         self.bad_odometry = 0
         self.rejected = 0
         self.last_step_published = -1
@@ -230,7 +242,9 @@ class BridgeNode(Node):
             self.get_logger().error(f"rejected goal: {err}")
             return
         now = time.monotonic()
-        if self.mission.on_goal(goal, int(msg.step), now) and self.mission.phase is Phase.RUNNING:
+        sampled = self.sample_times.get(int(msg.step))
+        due = None if sampled is None else sampled + self.scenario.control_period
+        if self.mission.on_goal(goal, int(msg.step), now, due=due) and self.mission.phase is Phase.RUNNING:
             self._stream(self.mission.goal_setpoint(now))  # at once: the tick only refreshes it
 
     def _on_clock(self, data: bytes) -> None:
@@ -256,10 +270,37 @@ class BridgeNode(Node):
             self._publish_mounting(stamp, reading.mounting_quaternion)
         self.pub_odom.publish(encode_odometry(stamp, odom_frame, base_link, odometry))
         self.last_step_published = step
+        self.sample_times[step] = self._sample_time(self.odometry_sample)
+        for old in [k for k in self.sample_times if k < step - SAMPLE_TIMES_KEPT]:
+            del self.sample_times[old]
+
+    def _sample_time(self, sample: Px4Odometry) -> float:
+        """When ``sample`` was valid, on this process's monotonic clock [s]: PX4's ``timestamp_sample`` (epoch
+        us after the XRCE time sync); its arrival here when that is not plausible (no sync yet)."""
+        now_mono, now_epoch = time.monotonic(), time.time()
+        stamp = sample.timestamp_sample_us or sample.timestamp_us
+        at = now_mono - (now_epoch - stamp / 1e6)
+        if not now_mono - PLAUSIBLE_SAMPLE_AGE_S <= at <= now_mono + 0.01:
+            if not self.warned_timesync:
+                self.warned_timesync = True
+                self.get_logger().warning(f"PX4 odometry stamps are {now_epoch - stamp / 1e6:+.3f} s off this "
+                                          f"machine's clock (no time sync?): timing goals by arrival instead")
+            return self.odometry_arrival
+        return at
 
     def _publish_mounting(self, stamp: int, q_xyzw: np.ndarray) -> None:
         _odom, base_link, optical = self.frames
         self.pub_mounting.publish(cdr.encode_transform(stamp, base_link, optical, _NO_TRANSLATION, q_xyzw.tolist()))
+
+    def _on_start(self, data: bytes) -> None:
+        """The world's start announcement: step 0 at the wall time (epoch) of its stamp."""
+        try:
+            at_ns = cdr.stamp_ns(data, "start announcement")
+        except cdr.CdrError as err:
+            self.get_logger().error(f"rejected start announcement: {err}")
+            return
+        now = time.monotonic()
+        self.mission.on_start(now + (at_ns / contract.NS_PER_S - time.time()), now)
 
     def _on_land_topic(self, _msg: Empty) -> None:
         self.mission.request_land(f"land requested on {LAND_TOPIC}", time.monotonic())

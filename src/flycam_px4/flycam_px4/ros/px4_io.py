@@ -58,13 +58,15 @@ def offboard_mode_msg() -> OffboardControlMode:
 
 
 def setpoint_msg(setpoint: Setpoint) -> TrajectorySetpoint:
-    """``TrajectorySetpoint`` of a setpoint (NED position, velocity feed-forward, yaw; no acceleration)."""
+    """``TrajectorySetpoint`` of a setpoint (NED position, velocity and acceleration feed-forward, yaw; an
+    acceleration of None is NaN: not given)."""
     msg = TrajectorySetpoint()
     msg.timestamp = px4_timestamp_us()
     msg.position = [float(v) for v in setpoint.position_ned]
     msg.velocity = [float(v) for v in setpoint.velocity_ned]
     nan = float("nan")
-    msg.acceleration = [nan, nan, nan]
+    msg.acceleration = [nan, nan, nan] if setpoint.acceleration_ned is None else \
+        [float(v) for v in setpoint.acceleration_ned]
     msg.jerk = [nan, nan, nan]
     msg.yaw = float(setpoint.yaw)
     msg.yawspeed = nan

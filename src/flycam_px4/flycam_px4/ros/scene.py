@@ -9,7 +9,9 @@ the ground truth. The drones' poses come from their vehicles' ``VehicleOdometry`
 (``/px4_<i>/fmu/out/vehicle_odometry``, the latest sample at each step), placed in the world frame at
 each vehicle's SIH home (:mod:`flycam_px4.core.homes`). Their odometry and camera mounting are the
 bridges' (``flies_drones=False``); the start waits for every bridge's ready (vehicle at its take-off
-point) besides the agents and the recorder.
+point) besides the agents and the recorder; then step 0 comes :attr:`~flycam_px4.core.plan.RunIn.lead`
+seconds later, announced on ``/flycam/start`` so that every vehicle passes its take-off point at step 0
+at the start velocity (the rolling start of :class:`~flycam_px4.core.plan.RunIn`).
 
 On a real drone the camera driver, the gimbal and the proximity sensor replace this node.
 
@@ -31,7 +33,7 @@ from rclpy.node import Node
 from flycam_agent.common.scenario import Scenario, ScenarioError
 from flycam_agent.ros import ros_io
 from flycam_px4.core.frames import FrameError, state_from_px4
-from flycam_px4.core.plan import DronePlan, drone_plans
+from flycam_px4.core.plan import DronePlan, drone_plans, run_in
 from flycam_px4.core.px4_cdr import decode_vehicle_odometry
 from flycam_px4.core.topics import DEFAULT_PX4_NAMESPACE, bridge_ready_name, find_topic, px4_namespace
 from flycam_px4.ros import px4_io
@@ -119,7 +121,8 @@ def main(args: list[str] | None = None) -> int:
         return [bridge_ready_name(i) for i in range(1, scenario.n_cameras + 1)]
 
     try:
-        node = WorldNode(node_name=SCENE_NODE, world_factory=make_world, flies_drones=False, extra_ready=bridges)
+        node = WorldNode(node_name=SCENE_NODE, world_factory=make_world, flies_drones=False, extra_ready=bridges,
+                         start_lead=lambda scenario: run_in(scenario).lead)
         scene = node
         started = time.monotonic()
         ros_io.spin(node, until=lambda: scene.finished)

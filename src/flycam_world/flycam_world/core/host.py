@@ -132,6 +132,9 @@ class WorldHost:
         step_timeout: [s] a drone whose goal is this late keeps its last goal and is silent.
         start_timeout: [s] give up (exit code 1) when not everybody is ready by then.
         extra_ready: further names whose ready message the start waits for (``StepAck.node``).
+        start_lead: [s] once everybody is ready, step 0 comes this much later, announced at once through
+            ``announce_start`` (drones flown elsewhere time their rolling start to it); 0: at once.
+        announce_start: called with ``start_lead`` when the start is decided.
         on_step: called with the step index when a step begins, before the world senses it (a node whose
             drones are flown elsewhere publishes the clock there, so that the vehicles' own drivers read
             their sensors at the moment the world does).
@@ -148,6 +151,8 @@ class WorldHost:
         step_timeout: float,
         start_timeout: float,
         extra_ready: Iterable[str] = (),
+        start_lead: float = 0.0,
+        announce_start: Callable[[float], None] | None = None,
         on_step: Callable[[int], None] | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -159,6 +164,9 @@ class WorldHost:
         self.start_timeout = start_timeout
         self.extra_ready = frozenset(extra_ready)
         self.on_step = on_step
+        self.start_lead = start_lead
+        self.announce_start = announce_start
+        self.start_at: float | None = None  # clock time of step 0, once decided (with a start lead)
         self.clock = clock
         self.ids: tuple[int, ...] = tuple(world.agent_ids)
         self.goals: dict[int, dict[int, DroneGoal]] = {}
@@ -210,7 +218,16 @@ class WorldHost:
                                    f"drones {duplicates}; refusing to start")
             self.finish(EXIT_FAILED_START)
             return False
-        missing = self.missing()
+        missing = [] if self.start_at is not None else self.missing()
+        if not missing and self.start_lead > 0.0 and self.start_at is None:
+            self.start_at = self.clock() + self.start_lead
+            self.port.log("info", f"all {len(self.ready)} processes ready after "
+                                  f"{self.clock() - self.wait_started:.2f} s: step 0 in {self.start_lead:.2f} s")
+            if self.announce_start is not None:
+                self.announce_start(self.start_lead)
+            return False
+        if self.start_at is not None and self.clock() < self.start_at:
+            return False
         if not missing:
             self.running = True
             self.started = self.clock()

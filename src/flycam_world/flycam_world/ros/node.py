@@ -26,6 +26,7 @@ rest (clock, cameras, proximity readings, ground truth), and it counts their goa
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -53,8 +54,10 @@ from flycam_world.core.host import WorldHost
 from flycam_world.core.sensors import Odometry as OdometryReading
 from flycam_world.core.world import AgentObservation, GroundTruth, WorldModel, WorldObservation
 
-__all__ = ["WorldFactory", "WorldNode", "camera_info_msg", "encode_odometry", "main"]
+__all__ = ["START_TOPIC", "WorldFactory", "WorldNode", "camera_info_msg", "encode_odometry", "main"]
 
+START_TOPIC = "/flycam/start"
+"""flycam_msgs/StepAck (latched), only with a start lead: header stamp = the wall time (epoch) of step 0."""
 READY_POLL_S = 0.02
 TIMEOUT_POLL_S = 0.05
 DEFAULT_START_TIMEOUT_S = 120.0
@@ -92,10 +95,13 @@ class WorldNode(Node):
             and checks the goals).
         extra_ready: the names whose ready message the start also waits for (:class:`WorldHost`), from the
             scenario.
+        start_lead: [s] from the scenario: step 0 comes this long after everybody is ready, and its wall
+            time (epoch) is announced on :data:`START_TOPIC` at once (a rolling start; None or 0: at once).
     """
 
     def __init__(self, *, node_name: str = contract.WORLD_NODE, world_factory: WorldFactory | None = None,
-                 flies_drones: bool = True, extra_ready: Callable[[Scenario], Iterable[str]] | None = None) -> None:
+                 flies_drones: bool = True, extra_ready: Callable[[Scenario], Iterable[str]] | None = None,
+                 start_lead: Callable[[Scenario], float] | None = None) -> None:
         super().__init__(node_name)
         self.scenario = ros_io.declare_scenario(self)
         self.backend = str(self.declare_parameter(
@@ -155,7 +161,11 @@ class WorldNode(Node):
         self.host = WorldHost(self.world, self, lockstep=self.scenario.lockstep, need_recorder=need_recorder,
                               step_timeout=self.scenario.step_timeout, start_timeout=start_timeout,
                               extra_ready=() if extra_ready is None else extra_ready(self.scenario),
+                              start_lead=0.0 if start_lead is None else start_lead(self.scenario),
+                              announce_start=self._announce_start,
                               on_step=None if flies_drones else self._publish_clock)
+        self.pub_start = (self.create_publisher(StepAck, START_TOPIC, ros_io.LATCHED_QOS)
+                          if self.host.start_lead > 0.0 else None)
         self.create_subscription(StepAck, contract.STEP_ACK_TOPIC, self._on_ack, stream, raw=True)
         self.create_subscription(StepAck, contract.READY_TOPIC, self._on_ready, ros_io.LATCHED_QOS)
         self.frames = {i: (contract.camera_optical_frame(i), contract.odom_frame(i), contract.base_link_frame(i),
@@ -205,6 +215,12 @@ class WorldNode(Node):
         pixels = np.ascontiguousarray(image, dtype=np.uint8)
         self.pubs[agent_id]["camera"].publish(cdr.encode_image(
             ns_of_step(step, self.period), self.frames[agent_id][0], size, size, "rgb8", 3 * size, pixels.data))
+
+    def _announce_start(self, lead: float) -> None:
+        """Step 0 at wall time now + ``lead`` [s]: published once (latched), stamped with that epoch time."""
+        if self.pub_start is not None:
+            at = time.time_ns() + round(lead * contract.NS_PER_S)
+            self.pub_start.publish(cdr.encode_step_ack(at, "", contract.WORLD_NODE, 0, 0))
 
     def _publish_clock(self, step: int) -> None:
         """/clock of ``step``, before the world senses it: drones flown elsewhere sample their odometry and
