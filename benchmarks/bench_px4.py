@@ -116,7 +116,7 @@ def px4_run(trajectory: str, n: int, camera: str, extra: Sequence[str], out: pat
         run.formation_error = _pair(summary, "formation_error", "max")
         run.steps = int(summary["steps"])
     else:
-        tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+        tail = " | ".join(done.stderr.strip().splitlines()[-4:]) or "(no output)"
         print(f"bench_px4: {trajectory} N={n}: run_px4.sh exit {done.returncode}: {tail}", file=sys.stderr)
     return run
 

@@ -10,6 +10,10 @@
 # it with PX4's own instructions (docs/PX4.md, "Installing PX4"). Exit status 0 when everything is there,
 # 2 otherwise.
 set -euo pipefail
+if [ "${1:-}" = "-h" ] || [ "${1:-}" = "--help" ]; then
+  awk 'NR == 1 { next } /^#/ { sub(/^# ?/, ""); print; next } { exit }' "${BASH_SOURCE[0]}"
+  exit 0
+fi
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=env.sh
 source "$ROOT/launch_scripts/env.sh"

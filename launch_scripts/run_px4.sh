@@ -87,13 +87,16 @@ python -c "import sys; v = float(sys.argv[1]); sys.exit(0 if v > 0 else 1)" "$st
   || die "--start-timeout must be a number of seconds > 0, got $start_timeout"
 python -c "import sys, math; v = float(sys.argv[1]); sys.exit(0 if math.isfinite(v) else 1)" "$geofence" 2>/dev/null \
   || die "--geofence must be a number of metres, got $geofence"
-[ "$FLYCAM_PX4_READY" = 1 ] || die "PX4 is not installed: $FLYCAM_PX4_MISSING (docs/PX4.md, 'Installing PX4')"
 
 params_tmp_dir="$(mktemp -d -t flycam-scenario-XXXXXX)"
 params_tmp="$params_tmp_dir/scenario.yaml"
 if ! python -m flycam_tools.cli --prog run_px4 "${scenario_args[@]}" --out "$params_tmp"; then
   rm -rf "$params_tmp_dir"
   exit 2
+fi
+if [ "$FLYCAM_PX4_READY" != 1 ]; then
+  rm -rf "$params_tmp_dir"
+  die "PX4 is not installed: $FLYCAM_PX4_MISSING (make px4 says more; docs/PX4.md, 'Installing PX4')"
 fi
 
 RUN_OUTPUTS=(scenario.yaml bag logs judge summary.json px4)
@@ -312,10 +315,15 @@ pids=()
 names=()
 [ "$failed" -eq 0 ] || exit 1
 
-steps="$(python -m flycam_tools.cli --scenario "$params" --get steps)"
-[ "$steps" -gt 0 ] 2>/dev/null || steps="$(python -c "import sys; from flycam_world.core.trajectories import load_trajectory; print(load_trajectory(sys.argv[1]).steps)" "$(python -m flycam_tools.cli --scenario "$params" --get trajectory)")"
-[ -f "$out/logs/cpu-end.json" ] && python -m flycam_tools.proc_cpu report --start "$out/logs/cpu-start.json" \
-  --end "$out/logs/cpu-end.json" --steps "$steps" --json "$out/logs/cpu.json" | tee "$out/logs/cpu.log"
+steps="$(python -m flycam_tools.cli --scenario "$params" --get steps || echo 0)"
+if ! [ "$steps" -gt 0 ] 2>/dev/null; then
+  steps="$(python -c "import sys; from flycam_world.core.trajectories import load_trajectory as t; print(t(sys.argv[1]).steps)" \
+    "$(python -m flycam_tools.cli --scenario "$params" --get trajectory)" || echo 1)"
+fi
+if [ -f "$out/logs/cpu-start.json" ] && [ -f "$out/logs/cpu-end.json" ]; then  # informative: never fails the run
+  python -m flycam_tools.proc_cpu report --start "$out/logs/cpu-start.json" --end "$out/logs/cpu-end.json" \
+    --steps "$steps" --json "$out/logs/cpu.json" 2>&1 | tee "$out/logs/cpu.log" || true
+fi
 stage="judge"
 python -m flycam_tools.entry judge "$out/bag" --out "$out/judge" --summary "$out/summary.json" | tee "$out/logs/judge.log"
 stage="done"

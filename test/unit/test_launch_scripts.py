@@ -19,6 +19,7 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parents[2]
 RUN_FORMATION = REPO_ROOT / "launch_scripts" / "run_formation.sh"
 RUN_AGENT = REPO_ROOT / "launch_scripts" / "run_agent.sh"
+RUN_PX4 = REPO_ROOT / "launch_scripts" / "run_px4.sh"
 STAGE_SH = REPO_ROOT / "launch_scripts" / "stage.sh"
 RUNS = REPO_ROOT / "runs"
 TIMEOUT_S = 120
@@ -127,3 +128,40 @@ def test_setup_stage_on_a_terminal_is_one_line_updated_in_place(tmp_path: Path) 
     assert any("[2 s] testing: step two" in u for u in updates)
     assert "flycam setup: testing: done in " in updates[-2] + updates[-1]
     assert out.count("\n") == 2  # the done line and "status 0": nothing else scrolls
+
+
+@pytest.mark.parametrize(
+    ("args", "error"),
+    [
+        (["--lockstep"], "run_px4: error: PX4 SITL runs in real time: a PX4 run is always free-running"),
+        (["--land-timeout", "soon"], "run_px4: error: --land-timeout must be whole seconds, got soon"),
+        (["--render-workers", "-1"], "run_px4: error: --render-workers must be a whole number >= 0, got -1"),
+        (["--geofence", "far"], "run_px4: error: --geofence must be a number of metres, got far"),
+        (["--n=2"], "run_px4: error: --n 2: scenario value n_cameras=2 must be >= 3"),
+        (["--bogus"], "run_px4: error: unknown option --bogus"),
+    ],
+)
+def test_run_px4_bad_options_are_one_line_before_anything_starts(tmp_path: Path, args: list[str],
+                                                                  error: str) -> None:
+    before = runs_listing()
+    result = run_script(RUN_PX4, *args, tmp=tmp_path)
+    assert result.returncode == 2
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(error), result.stderr
+    assert runs_listing() == before and list(tmp_path.iterdir()) == []
+
+
+def test_run_px4_without_px4_says_what_is_missing(tmp_path: Path) -> None:
+    env = {**os.environ, "TMPDIR": str(tmp_path), "FLYCAM_PX4_BUILD": str(tmp_path / "no-px4"),
+           "FLYCAM_XRCE_AGENT": str(tmp_path / "no-agent"), "FLYCAM_PX4_MSGS": str(tmp_path / "no-msgs")}
+    before = runs_listing()
+    result = subprocess.run([str(RUN_PX4), "--trajectory", "ST"], capture_output=True, text=True, timeout=TIMEOUT_S,
+                            env=env, check=False)
+    assert result.returncode == 2
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("run_px4: error: PX4 is not installed: PX4 SITL build (no "), lines
+    assert "Micro XRCE-DDS Agent" in lines[0] and "px4_msgs" in lines[0]
+    assert runs_listing() == before and list(tmp_path.iterdir()) == []
+    check = subprocess.run([str(REPO_ROOT / "launch_scripts" / "check_px4.sh")], capture_output=True, text=True,
+                           timeout=TIMEOUT_S, env=env, check=False)
+    assert check.returncode == 2 and check.stdout.count("MISSING") == 3, check.stdout
