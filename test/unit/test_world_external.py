@@ -111,8 +111,11 @@ def test_the_host_waits_for_the_bridges_and_ticks_the_clock_before_sensing() -> 
     def on_step(step: int) -> None:
         port.events.append(f"clock {step} (source polled {source.calls} times)")
 
+    now = [0.0]
     host = WorldHost(world, port, lockstep=False, need_recorder=True, step_timeout=1.0, start_timeout=5.0,  # type: ignore[arg-type]
-                     extra_ready=[f"fc{i}/px4_bridge" for i in range(1, N + 1)], on_step=on_step)
+                     extra_ready=[f"fc{i}/px4_bridge" for i in range(1, N + 1)], on_step=on_step,
+                     clock=lambda: now[0])
+    now[0] = 2.0
     for name in ("fc1", "fc2", "fc3", "recorder", "fc1/px4_bridge", "fc2/px4_bridge"):
         host.on_ready(name)
     assert not host.check_start() and host.missing() == ["fc3/px4_bridge"]
@@ -130,15 +133,17 @@ def test_a_start_lead_announces_step_0_and_starts_it_that_much_later() -> None:
     port = Port()
     now = [100.0]
     announced: list[float] = []
+    settle = 101.0
     host = WorldHost(world, port, lockstep=False, need_recorder=False, step_timeout=1.0,  # type: ignore[arg-type]
                      start_timeout=5.0, start_lead=3.5, announce_start=announced.append, clock=lambda: now[0])
     for i in range(1, N + 1):
         host.on_ready(f"fc{i}")
-    assert not host.check_start() and announced == [3.5] and host.start_at == 103.5
+    now[0] = settle
+    assert not host.check_start() and announced == [3.5] and host.start_at == settle + 3.5
     assert any("step 0 in 3.50 s" in event for event in port.events)
-    now[0] = 103.4
+    now[0] = settle + 3.4
     assert not host.check_start() and not host.running
-    now[0] = 103.5
+    now[0] = settle + 3.5
     assert host.check_start() and host.running and announced == [3.5]
     assert [e for e in port.events if e.startswith("observation")] == ["observation 0"]
     world.close()  # type: ignore[attr-defined]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from flycam_world.core.host import WorldHost, _ranges
+from flycam_world.core.host import DISCOVERY_SETTLE_S, WorldHost, _ranges
 from flycam_world.core.world import GOAL_EXTRAPOLATION_LIMIT_S, DroneGoal, WorldConfig, WorldObservation, kept_goal
 from flycam_world.kinematic.world import KinematicWorld
 
@@ -40,9 +40,13 @@ class RecordingPort:
 def _host(lockstep: bool) -> tuple[WorldHost, RecordingPort]:
     world = KinematicWorld(WorldConfig(n_cameras=N, steps=STEPS, camera_mode="projection"))
     port = RecordingPort()
-    host = WorldHost(world, port, lockstep=lockstep, need_recorder=False, step_timeout=1.0, start_timeout=5.0)
+    now = [100.0]
+    host = WorldHost(world, port, lockstep=lockstep, need_recorder=False, step_timeout=1.0, start_timeout=5.0,
+                     clock=lambda: now[0])
     for i in range(1, N + 1):
         host.on_ready(f"fc{i}")
+    assert not host.check_start()  # everybody is ready, but the graph has not settled yet
+    now[0] += DISCOVERY_SETTLE_S
     assert host.check_start()
     return host, port
 
@@ -147,3 +151,20 @@ def test_a_late_goal_older_than_the_goal_flown_is_ignored() -> None:
     world.apply({1: older}, goal_steps={1: 0})  # a goal of step 0 that came only now
     assert world.goal(1) is newer
     np.testing.assert_allclose(world.sense(images=False).agents[1].odometry.position, newer.position, atol=1e-12)
+
+
+def test_a_duplicate_seen_while_the_graph_settles_refuses_the_start() -> None:
+    world = KinematicWorld(WorldConfig(n_cameras=N, steps=STEPS, camera_mode="projection"))
+    port = RecordingPort()
+    now = [0.0]
+    counts = {1: 1, 2: 1, 3: 1}
+    port.goal_publishers = lambda agent_id: counts[agent_id]  # type: ignore[method-assign]
+    host = WorldHost(world, port, lockstep=True, need_recorder=False, step_timeout=1.0, start_timeout=5.0,
+                     clock=lambda: now[0])
+    for i in range(1, N + 1):
+        host.on_ready(f"fc{i}")
+    assert not host.check_start()
+    now[0] = 0.6
+    counts[2] = 2  # a second process publishing drone 2's goal shows up in the graph
+    assert not host.check_start() and host.finished and host.exit_code == 1
+    assert any("duplicate agent ids [2]" in message for _, message in port.logs)

@@ -11,7 +11,9 @@ log. A bridge to real drones that wants the same handshake can host its own "wor
 Start-up: the host waits until every agent ``fc<i>`` (and, with ``need_recorder``, the recorder, and
 any ``extra_ready`` name: e.g. the vehicle bridges of drones flown elsewhere, once airborne at their
 start points) has said ready and the world can draw its images; two processes publishing one drone's goal
-(duplicate agent ids) make it refuse to start. After ``start_timeout`` seconds it gives up.
+(duplicate agent ids) make it refuse to start; it starts no sooner than :data:`DISCOVERY_SETTLE_S` after
+it was made, so that processes already on the domain are seen. After ``start_timeout`` seconds it
+gives up.
 
 Lockstep (``lockstep: true``): step k is published; it is flown as soon as the goals of every drone
 that is not silent are in; step k + 1 is published once the recorder has acknowledged step k
@@ -49,6 +51,12 @@ __all__ = ["EXIT_FAILED_START", "EXIT_OK", "StepProfile", "WorldHost", "WorldPor
 
 EXIT_OK = 0
 EXIT_FAILED_START = 1
+DISCOVERY_SETTLE_S = 3.5
+"""[s] the start waits at least this long after the host is made, checking for duplicate agent ids: a
+process already on the domain (a second agent with a taken id) is then in the graph, not only the ones
+that said ready first. A participant older than its initial announcements (3 s here) announces itself
+every 3 s (Fast DDS's default announcement period), and one was measured to appear in a new world's
+graph 1.4 s after the others; one period and a margin covers it."""
 _MS_PER_S = 1000.0
 
 
@@ -217,6 +225,8 @@ class WorldHost:
             self.port.log("error", f"duplicate agent ids {duplicates}: more than one process publishes the goal of "
                                    f"drones {duplicates}; refusing to start")
             self.finish(EXIT_FAILED_START)
+            return False
+        if self.clock() - self.wait_started < DISCOVERY_SETTLE_S:
             return False
         missing = [] if self.start_at is not None else self.missing()
         if not missing and self.start_lead > 0.0 and self.start_at is None:
