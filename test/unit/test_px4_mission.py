@@ -268,7 +268,8 @@ def test_the_rolling_start_passes_the_takeoff_point_at_step_0_at_the_start_veloc
     run.mission.on_start(start, run.now)
     assert np.allclose(run.mission.run_in_setpoint(start - 2.5).position_ned, hover)  # before the run-in
     half = run.mission.run_in_setpoint(start - 1.0)
-    assert np.allclose(half.position_ned, hover + np.array([0.0, 0.5, 0.0])) and np.allclose(half.velocity_ned, [0, 1, 0])
+    assert np.allclose(half.position_ned, hover + np.array([0.0, 0.5, 0.0]))
+    assert np.allclose(half.velocity_ned, [0.0, 1.0, 0.0])
     assert half.acceleration_ned is not None and np.allclose(half.acceleration_ned, [0.0, 1.0, 0.0])
     at = run.mission.run_in_setpoint(start)
     assert np.allclose(at.position_ned, origin) and np.allclose(at.velocity_ned, [0.0, 2.0, 0.0])

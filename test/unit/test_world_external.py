@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from flycam_agent.common.geometry import rot_z
 from flycam_world.backends import make_external_world
-from flycam_world.core.host import WorldHost
+from flycam_world.core.host import DISCOVERY_SETTLE_S, WorldHost
 from flycam_world.core.se3 import RigidBodyState
 from flycam_world.core.world import DroneGoal, WorldConfig, WorldObservation, formation_positions
 
@@ -115,7 +115,7 @@ def test_the_host_waits_for_the_bridges_and_ticks_the_clock_before_sensing() -> 
     host = WorldHost(world, port, lockstep=False, need_recorder=True, step_timeout=1.0, start_timeout=5.0,  # type: ignore[arg-type]
                      extra_ready=[f"fc{i}/px4_bridge" for i in range(1, N + 1)], on_step=on_step,
                      clock=lambda: now[0])
-    now[0] = 2.0
+    now[0] = DISCOVERY_SETTLE_S
     for name in ("fc1", "fc2", "fc3", "recorder", "fc1/px4_bridge", "fc2/px4_bridge"):
         host.on_ready(name)
     assert not host.check_start() and host.missing() == ["fc3/px4_bridge"]
@@ -133,7 +133,7 @@ def test_a_start_lead_announces_step_0_and_starts_it_that_much_later() -> None:
     port = Port()
     now = [100.0]
     announced: list[float] = []
-    settle = 101.0
+    settle = 100.0 + DISCOVERY_SETTLE_S
     host = WorldHost(world, port, lockstep=False, need_recorder=False, step_timeout=1.0,  # type: ignore[arg-type]
                      start_timeout=5.0, start_lead=3.5, announce_start=announced.append, clock=lambda: now[0])
     for i in range(1, N + 1):
