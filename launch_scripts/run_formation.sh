@@ -65,31 +65,11 @@ if ! python -m flycam_tools.cli --prog run_formation "${scenario_args[@]}" --out
 fi
 
 # The output directory: a new one, an empty one, or (--overwrite) one whose earlier run is replaced.
-RUN_OUTPUTS=(scenario.yaml bag logs judge summary.json)
-if [ -n "$out" ]; then
-  if [ -e "$out" ] && [ ! -d "$out" ]; then rm -rf "$params_tmp_dir"; die "--out $out exists and is not a directory"; fi
-  if [ -d "$out" ] && [ -n "$(ls -A "$out")" ]; then
-    if [ "$overwrite" -ne 1 ]; then
-      rm -rf "$params_tmp_dir"
-      die "--out $out is not empty: choose another --out, or pass --overwrite to replace the run in it"
-    fi
-    for name in "${RUN_OUTPUTS[@]}"; do rm -rf "${out:?}/$name"; done
-  fi
-  mkdir -p "$out" || { rm -rf "$params_tmp_dir"; die "cannot create --out $out"; }
-else
-  # runs/<date-time>, or runs/<date-time>-2, -3, ... when another run took that second: mkdir claims it
-  mkdir -p "$ROOT/runs"
-  base="$ROOT/runs/$(date +%Y%m%d-%H%M%S)"
-  out="$base"
-  suffix=1
-  until mkdir "$out" 2>/dev/null; do
-    if [ ! -e "$out" ] || [ "$suffix" -ge 1000 ]; then rm -rf "$params_tmp_dir"; die "cannot create $out"; fi
-    suffix=$((suffix + 1))
-    out="$base-$suffix"
-  done
-fi
-mkdir -p "$out/logs"
-out="$(cd "$out" && pwd)"
+# shellcheck source=run_common.sh
+source "$ROOT/launch_scripts/run_common.sh"
+on_claim_error() { rm -rf "$params_tmp_dir"; }
+claim_out_dir "$out" "$overwrite" "" scenario.yaml bag logs judge summary.json
+out="$OUT_DIR"
 params="$out/scenario.yaml"
 mv "$params_tmp" "$params"
 rmdir "$params_tmp_dir"
@@ -119,33 +99,13 @@ cleanup() {
   trap - EXIT INT TERM
   [ -n "${params_tmp_dir:-}" ] && rm -rf "$params_tmp_dir"
   stop_progress
-  for idx in "${!pids[@]}"; do
-    kill -TERM "${pids[$idx]}" 2>/dev/null || true
-  done
-  local deadline=$((SECONDS + 10))
-  for idx in "${!pids[@]}"; do
-    while kill -0 "${pids[$idx]}" 2>/dev/null && [ $SECONDS -lt $deadline ]; do sleep 0.1; done
-    if kill -0 "${pids[$idx]}" 2>/dev/null; then
-      echo "run_formation: ${names[$idx]} (pid ${pids[$idx]}) did not stop, killing it" >&2
-      kill -KILL "${pids[$idx]}" 2>/dev/null || true
-    fi
-    wait "${pids[$idx]}" 2>/dev/null || true
-  done
-  if [ "$stage" = "run" ] && [ "$status" -ne 0 ] && [ -f "$out/bag/metadata.yaml" ]; then
-    run_status="$(sed -n 's/^ *flycam\.run_status: *//p' "$out/bag/metadata.yaml" | head -n 1)"
-    [ -n "$run_status" ] && echo "run_formation: the bag $out/bag is marked '$run_status' (flycam-judge reports it)" >&2
-  fi
+  stop_children run_formation 10
+  if [ "$stage" = "run" ] && [ "$status" -ne 0 ]; then say_bag_status run_formation "$out/bag"; fi
   exit "$status"
 }
 trap cleanup EXIT
 trap on_signal INT TERM
 
-start() {  # start NAME CMD...: one process, its own log, PID kept
-  local name="$1"; shift
-  "$@" >"$out/logs/$name.log" 2>&1 &
-  pids+=("$!")
-  names+=("$name")
-}
 
 echo "run_formation: N=$n, domain $ROS_DOMAIN_ID, output $out"
 start recorder python -m flycam_tools.recorder --out "$out/bag" --progress "$progress_file" "${ros[@]}"

@@ -99,30 +99,12 @@ if [ "$FLYCAM_PX4_READY" != 1 ]; then
   die "PX4 is not installed: $FLYCAM_PX4_MISSING (make px4 says more; docs/PX4.md, 'Installing PX4')"
 fi
 
-RUN_OUTPUTS=(scenario.yaml bag logs judge summary.json px4)
-if [ -n "$out" ]; then
-  if [ -e "$out" ] && [ ! -d "$out" ]; then rm -rf "$params_tmp_dir"; die "--out $out exists and is not a directory"; fi
-  if [ -d "$out" ] && [ -n "$(ls -A "$out")" ]; then
-    if [ "$overwrite" -ne 1 ]; then
-      rm -rf "$params_tmp_dir"
-      die "--out $out is not empty: choose another --out, or pass --overwrite to replace the run in it"
-    fi
-    for name in "${RUN_OUTPUTS[@]}"; do rm -rf "${out:?}/$name"; done
-  fi
-  mkdir -p "$out" || { rm -rf "$params_tmp_dir"; die "cannot create --out $out"; }
-else
-  mkdir -p "$ROOT/runs"
-  base="$ROOT/runs/px4-$(date +%Y%m%d-%H%M%S)"
-  out="$base"
-  suffix=1
-  until mkdir "$out" 2>/dev/null; do
-    if [ ! -e "$out" ] || [ "$suffix" -ge 1000 ]; then rm -rf "$params_tmp_dir"; die "cannot create $out"; fi
-    suffix=$((suffix + 1))
-    out="$base-$suffix"
-  done
-fi
-mkdir -p "$out/logs" "$out/px4"
-out="$(cd "$out" && pwd)"
+# shellcheck source=run_common.sh
+source "$ROOT/launch_scripts/run_common.sh"
+on_claim_error() { rm -rf "$params_tmp_dir"; }
+claim_out_dir "$out" "$overwrite" "px4-" scenario.yaml bag logs judge summary.json px4
+out="$OUT_DIR"
+mkdir -p "$out/px4"
 params="$out/scenario.yaml"
 mv "$params_tmp" "$params"
 rmdir "$params_tmp_dir"
@@ -190,31 +172,13 @@ cleanup() {
   land_all
   signal_role TERM px4_
   signal_role TERM xrce
-  local idx deadline=$((SECONDS + 15))
-  for idx in "${!pids[@]}"; do
-    kill -TERM "${pids[$idx]}" 2>/dev/null || true
-    while alive "${pids[$idx]}" && [ $SECONDS -lt $deadline ]; do sleep 0.1; done
-    if alive "${pids[$idx]}"; then
-      echo "run_px4: ${names[$idx]} (pid ${pids[$idx]}) did not stop, killing it" >&2
-      kill -KILL "${pids[$idx]}" 2>/dev/null || true
-    fi
-    wait "${pids[$idx]}" 2>/dev/null || true
-  done
-  if [ "$stage" = "run" ] && [ "$status" -ne 0 ] && [ -f "$out/bag/metadata.yaml" ]; then
-    run_status="$(sed -n 's/^ *flycam\.run_status: *//p' "$out/bag/metadata.yaml" | head -n 1)"
-    [ -n "$run_status" ] && echo "run_px4: the bag $out/bag is marked '$run_status' (flycam-judge reports it)" >&2
-  fi
+  stop_children run_px4 15
+  if [ "$stage" = "run" ] && [ "$status" -ne 0 ]; then say_bag_status run_px4 "$out/bag"; fi
   exit "$status"
 }
 trap cleanup EXIT
 trap on_signal INT TERM
 
-start() {  # start NAME CMD...: one process, its own log, PID kept
-  local name="$1"; shift
-  "$@" >"$out/logs/$name.log" 2>&1 &
-  pids+=("$!")
-  names+=("$name")
-}
 start_in() {  # start_in DIR NAME CMD...: the same, in working folder DIR
   local dir="$1" name="$2"; shift 2
   (cd "$dir" && exec "$@") >"$out/logs/$name.log" 2>&1 &
