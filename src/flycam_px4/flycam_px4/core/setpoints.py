@@ -14,10 +14,8 @@ reference of a goal due at time ``t_g`` is ``x_g + v (t - t_g)`` with velocity `
 past ``t_g`` (in whole control periods, 0.48 s, as the worlds count it), then the point reached, held
 (velocity 0): at whole steps after ``t_g`` exactly the worlds' kept goal. A goal is due one control period after the
 *sample time* of the odometry it was computed from (the bridge knows it: it sent that odometry), so
-the time the odometry and the goal spend on their way (measured: 100-200 ms on a loaded 2-core
-machine) moves the reference on instead of leaving it behind the vehicle, where PX4's position
-loop would pull back against the feed-forward velocity (measured: a steady 0.3 m/s short of a
-3 m/s feed-forward with the goal taken as due on arrival).
+the time the odometry and the goal spend on their way moves the reference on instead of leaving it
+behind the vehicle, where PX4's position loop would pull back against the feed-forward velocity.
 
 Geofence (:func:`fenced`): no setpoint further than ``radius`` [m] horizontally from the take-off point
 (clamped onto the fence, velocity 0).
