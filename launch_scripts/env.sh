@@ -11,8 +11,9 @@ export FLYCAM_ROOT="$_flycam_root"
 export VIRTUAL_ENV="$_flycam_root/.venv"
 case ":$PATH:" in *":$VIRTUAL_ENV/bin:"*) ;; *) export PATH="$VIRTUAL_ENV/bin:$PATH" ;; esac
 # The flycam-* commands: ament_python installs console scripts into lib/<package> (the layout
-# `ros2 run` and colcon expect), which is not a bin directory; put the tools' one on PATH.
+# `ros2 run` and colcon expect), which is not a bin directory; put the tools' and the PX4 bridge's on PATH.
 case ":$PATH:" in *":$VIRTUAL_ENV/lib/flycam_tools:"*) ;; *) export PATH="$VIRTUAL_ENV/lib/flycam_tools:$PATH" ;; esac
+case ":$PATH:" in *":$VIRTUAL_ENV/lib/flycam_px4:"*) ;; *) export PATH="$VIRTUAL_ENV/lib/flycam_px4:$PATH" ;; esac
 _flycam_install="$_flycam_root/install"
 _flycam_site="$_flycam_install/lib/python3.11/site-packages"
 case ":${PYTHONPATH:-}:" in *":$_flycam_site:"*) ;; *) export PYTHONPATH="$_flycam_site${PYTHONPATH:+:$PYTHONPATH}" ;; esac

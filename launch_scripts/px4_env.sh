@@ -23,7 +23,6 @@ if [ ${#_flycam_px4_missing[@]} -eq 0 ]; then
   case ":${PYTHONPATH:-}:" in *":$_flycam_px4_site:"*) ;; *) export PYTHONPATH="$_flycam_px4_site${PYTHONPATH:+:$PYTHONPATH}" ;; esac
   case ":${LD_LIBRARY_PATH:-}:" in *":$FLYCAM_PX4_MSGS/lib:"*) ;; *) export LD_LIBRARY_PATH="$FLYCAM_PX4_MSGS/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}" ;; esac
   case ":${AMENT_PREFIX_PATH:-}:" in *":$FLYCAM_PX4_MSGS:"*) ;; *) export AMENT_PREFIX_PATH="$FLYCAM_PX4_MSGS${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" ;; esac
-  case ":$PATH:" in *":$VIRTUAL_ENV/lib/flycam_px4:"*) ;; *) export PATH="$VIRTUAL_ENV/lib/flycam_px4:$PATH" ;; esac
 else
   export FLYCAM_PX4_READY=0
   FLYCAM_PX4_MISSING="$(IFS=';'; echo "${_flycam_px4_missing[*]}")"

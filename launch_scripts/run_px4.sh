@@ -189,7 +189,7 @@ start_in() {  # start_in DIR NAME CMD...: the same, in working folder DIR
 echo "run_px4: N=$n on PX4 SITL (SIH), domain $ROS_DOMAIN_ID, XRCE agent on 127.0.0.1:$xrce_port, output $out"
 # the XRCE agent's DDS participant is made by each PX4 client with UXRCE_DDS_PTCFG=1 (localhost only)
 start xrce "$FLYCAM_XRCE_AGENT" udp4 -p "$xrce_port" -v 4
-homes="$(python -m flycam_px4.homes_cli --scenario "$params")" || die "cannot place the vehicles (see above)"
+homes="$(python -m flycam_px4.cli homes --scenario "$params")" || die "cannot place the vehicles (see above)"
 while read -r i lat lon; do
   mkdir -p "$out/px4/$i"
   start_in "$out/px4/$i" "px4_$i" env PX4_SIM_MODEL=sihsim_quadx PX4_SIMULATOR=sihsim \
@@ -279,11 +279,8 @@ pids=()
 names=()
 [ "$failed" -eq 0 ] || exit 1
 
-steps="$(python -m flycam_tools.cli --scenario "$params" --get steps || echo 0)"
-if ! [ "$steps" -gt 0 ] 2>/dev/null; then
-  steps="$(python -c "import sys; from flycam_world.core.trajectories import load_trajectory as t; print(t(sys.argv[1]).steps)" \
-    "$(python -m flycam_tools.cli --scenario "$params" --get trajectory)" || echo 1)"
-fi
+steps="$(python -c 'import json, sys; print(json.load(open(sys.argv[1]))["step"])' "$progress_file" 2>/dev/null \
+  || echo 1)"  # the steps stored: what the CPU figures are over
 if [ -f "$out/logs/cpu-start.json" ] && [ -f "$out/logs/cpu-end.json" ]; then  # informative: never fails the run
   python -m flycam_tools.proc_cpu report --start "$out/logs/cpu-start.json" --end "$out/logs/cpu-end.json" \
     --steps "$steps" --json "$out/logs/cpu.json" 2>&1 | tee "$out/logs/cpu.log" || true

@@ -21,8 +21,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "flycam-px4-bridge = flycam_px4.ros.bridge:main",
-            "flycam-px4-scene = flycam_px4.ros.scene:main",
+            "flycam-px4-bridge = flycam_px4.cli:bridge",
+            "flycam-px4-scene = flycam_px4.cli:scene",
         ],
     },
 )

@@ -32,7 +32,7 @@ LAYERS: list[tuple[str, str]] = [
     ("world-node", r"flycam_world\.ros(\..*)?"),
     ("tools", r"flycam_tools(\..*)?"),
     ("px4-core", r"flycam_px4\.core(\..*)?"),
-    ("px4-cli", r"flycam_px4\.homes_cli"),
+    ("px4-cli", r"flycam_px4\.cli"),
     ("px4-node", r"flycam_px4\.ros(\..*)?"),
     ("package", r"flycam_(agent|world|tools|px4)"),
 ]

@@ -67,14 +67,13 @@ def test_the_cameras_see_the_drones_where_they_are_reported() -> None:
     world, source = _world(camera_mode="rendered")
     first = world.sense().agents[1].image  # type: ignore[attr-defined]
     world.apply({})  # type: ignore[attr-defined]
-    body = world._drones[2].body_id  # type: ignore[attr-defined]
     source.poses = {1: _state([14.0, 0.0, 9.0])}
     second = world.sense().agents[1].image  # type: ignore[attr-defined]
     assert first is not None and second is not None and first.shape == (32, 32, 3)
     assert not np.array_equal(first, second)  # drone 1's camera moved with its reported pose (and the target)
     pose = world.scene_pose()  # type: ignore[attr-defined]
     assert np.allclose(pose.drone_positions[0], [14.0, 0.0, 9.0])  # the pybullet body follows (drawn by others)
-    assert body == world._drones[2].body_id  # type: ignore[attr-defined]
+    assert np.allclose(pose.drone_positions[1], formation_positions(N, 15.0, 10.0)[1])  # unreported: its start
     world.close()  # type: ignore[attr-defined]
 
 

@@ -77,7 +77,7 @@ from flycam_tools.scene3d import (
     tf_message,
     transform,
 )
-from flycam_world.core.trajectories import load_trajectory
+from flycam_world.core.trajectories import run_length
 
 __all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
 
@@ -129,7 +129,7 @@ class RecorderNode(Node):
     def __init__(self, output: str, *, progress_file: str | None = None) -> None:
         super().__init__(contract.RECORDER_NODE)
         self.scenario = ros_io.declare_scenario(self)
-        self.total_steps = self.scenario.steps or load_trajectory(self.scenario.trajectory).steps
+        self.total_steps = run_length(self.scenario.trajectory, self.scenario.steps)
         self.progress_file = progress_file
         self.first_step_wall: float | None = None
         self.progress_written_wall = -float("inf")
@@ -159,14 +159,12 @@ class RecorderNode(Node):
         # drones whose messages stopped (a killed agent; free-running, also a lost vehicle whose own drivers
         # publish its odometry and camera mount), with the topics that stopped: a step is complete without them
         self.silent: dict[int, set[str]] = {}
-        per_step_names = {t.name for t in self.topics if t.per_step}
-        self.agent_topics = {i: {ros_io.drone_topic(i, suffix) for suffix in AGENT_SUFFIXES}
-                             for i in range(1, self.scenario.n_cameras + 1)}
         # what may go silent per drone: its agent's outputs; free-running, every per-step topic of the drone (on a
         # real drone or PX4 its sensors are its own; in lockstep the world publishes them and times out itself)
-        self.drone_topics = {i: topics if self.scenario.lockstep else
-                             {name for name in per_step_names if name.startswith(ros_io.drone_namespace(i) + "/")}
-                             for i, topics in self.agent_topics.items()}
+        suffixes = AGENT_SUFFIXES if self.scenario.lockstep else tuple(
+            t.name.split("/", 2)[2] for t in self.topics if t.per_step and t.name.startswith("/fc1/"))
+        self.drone_topics = {i: {ros_io.drone_topic(i, suffix) for suffix in suffixes}
+                             for i in range(1, self.scenario.n_cameras + 1)}
         self.next_step = 0  # first step not yet written
         self.counts = {t.name: 0 for t in self.topics}
         self.acks_sent = 0

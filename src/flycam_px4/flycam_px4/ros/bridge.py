@@ -70,8 +70,8 @@ from flycam_px4.core.plan import drone_plans, run_in
 from flycam_px4.core.px4_cdr import decode_vehicle_odometry
 from flycam_px4.core.topics import BRIDGE_NODE, DEFAULT_PX4_NAMESPACE, bridge_ready_name, find_topic, px4_namespace
 from flycam_px4.ros import px4_io
-from flycam_world.core.world import DroneGoal
-from flycam_world.ros.node import START_TOPIC, encode_odometry
+from flycam_world.core.trajectories import run_length
+from flycam_world.ros.node import START_TOPIC, decode_goal_message, encode_odometry
 
 __all__ = ["LAND_TOPIC", "BridgeNode", "main"]
 
@@ -120,7 +120,8 @@ class BridgeNode(Node):
                           silence_timeout=self.scenario.step_timeout, geofence_radius=fence,
                           run_in_velocity=tuple(enu_to_ned(rolling.velocity_enu).tolist()),
                           run_in_acceleration=rolling.acceleration, acceleration_feedforward=acc_ff),
-            control_period=self.scenario.control_period, last_step=self._last_step(),
+            control_period=self.scenario.control_period,
+            last_step=run_length(self.scenario.trajectory, self.scenario.steps) - 1,
         )
         self.period_ns = contract.ns_of_step(1, self.scenario.control_period)
         self.stabilised = self.scenario.camera_mount in STABILISED_MOUNTS
@@ -146,7 +147,6 @@ class BridgeNode(Node):
         self.bad_odometry = 0
         self.rejected = 0
         self.last_step_published = -1
-        self.stop_reason = ""
         self.wait_started = time.monotonic()
         self.last_wait_log = 0.0
         self.discovery_timer = ros_io.wall_timer(self, DISCOVERY_POLL_S, self._discover)
@@ -157,14 +157,6 @@ class BridgeNode(Node):
             f"bridge of drone {i} to PX4 {self.px4_ns or '(no namespace)'} (MAV_SYS_ID {self.target_system}): "
             f"take-off point {np.round(plan.start_world, 3).tolist()} m (world), yaw {plan.takeoff_yaw_ned:.3f} rad "
             f"(NED), mount {self.scenario.camera_mount}, geofence {fence:g} m")
-
-    def _last_step(self) -> int:
-        from flycam_world.core.config import world_config
-        from flycam_world.core.trajectories import load_trajectory
-
-        config = world_config(self.scenario)
-        steps = config.steps or load_trajectory(config.trajectory, height=config.target_size / 2.0).steps
-        return steps - 1
 
     # ------------------------------------------------------------------ PX4 topics
     def _discover(self) -> None:
@@ -231,20 +223,17 @@ class BridgeNode(Node):
     # ------------------------------------------------------------------ the contract
     def _on_goal(self, data: bytes) -> None:
         try:
-            msg = cdr.decode_goal(data)
-            if msg.agent_id != self.agent_id:
-                raise ros_io.InputError(f"sent by drone {msg.agent_id} on drone {self.agent_id}'s goal topic")
-            goal = DroneGoal(position=ros_io.finite_values(msg.position, "goal position"),
-                             velocity=ros_io.finite_values(msg.feedforward_velocity, "goal feed-forward velocity"),
-                             heading=ros_io.finite_values(msg.heading, "goal heading"))
+            sender, step, goal = decode_goal_message(data)
+            if sender != self.agent_id:
+                raise ros_io.InputError(f"sent by drone {sender} on drone {self.agent_id}'s goal topic")
         except ValueError as err:  # CdrError, InputError
             self.rejected += 1
             self.get_logger().error(f"rejected goal: {err}")
             return
         now = time.monotonic()
-        sampled = self.sample_times.get(int(msg.step))
+        sampled = self.sample_times.get(step)
         due = None if sampled is None else sampled + self.scenario.control_period
-        if self.mission.on_goal(goal, int(msg.step), now, due=due) and self.mission.phase is Phase.RUNNING:
+        if self.mission.on_goal(goal, step, now, due=due) and self.mission.phase is Phase.RUNNING:
             self._stream(self.mission.goal_setpoint(now))  # at once: the tick only refreshes it
 
     def _on_clock(self, data: bytes) -> None:
@@ -265,7 +254,8 @@ class BridgeNode(Node):
         stamp = step * self.period_ns
         odometry = odometry_from_px4(self.odometry_sample, self.mission.origin_ned)
         odom_frame, base_link, _optical = self.frames
-        if self.stabilised:  # the gimbal's report of this step comes with (before) the odometry
+        if self.stabilised:  # the gimbal's report of this step comes with (before) the odometry; from the attitude
+            # rebuilt from the published quaternion, so that the agent's R_odom R_bc is the camera's R_wc exactly
             reading = self.plan.mount.reading(quat_to_matrix(odometry.orientation))
             self._publish_mounting(stamp, reading.mounting_quaternion)
         self.pub_odom.publish(encode_odometry(stamp, odom_frame, base_link, odometry))
@@ -326,7 +316,6 @@ class BridgeNode(Node):
 
     def stop(self, reason: str) -> None:
         """Land and end (a signal): the node keeps spinning until the vehicle is down."""
-        self.stop_reason = reason
         self.mission.request_land(reason, time.monotonic())
 
     def summary(self) -> str:

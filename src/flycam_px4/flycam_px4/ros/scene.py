@@ -21,16 +21,13 @@ On a real drone the camera driver, the gimbal and the proximity sensor replace t
 
 from __future__ import annotations
 
-import sys
 import time
 from typing import Any
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from flycam_agent.common.scenario import Scenario, ScenarioError
+from flycam_agent.common.scenario import Scenario
 from flycam_agent.ros import ros_io
 from flycam_px4.core.frames import FrameError, state_from_px4
 from flycam_px4.core.plan import DronePlan, drone_plans, run_in
@@ -41,7 +38,7 @@ from flycam_world.backends import make_external_world
 from flycam_world.core.config import world_config
 from flycam_world.core.se3 import RigidBodyState
 from flycam_world.core.world import WorldModel
-from flycam_world.ros.node import WorldNode
+from flycam_world.ros.node import WorldNode, run_world_node
 
 __all__ = ["SCENE_NODE", "Px4PoseFeed", "main"]
 
@@ -103,10 +100,8 @@ class Px4PoseFeed:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point ``flycam-px4-scene``: runs the trajectory to its end, then exits (0; 1 on a failed start)."""
-    rclpy.init(args=args)
-    node: WorldNode | None = None
     feed: list[Px4PoseFeed] = []
-    code = 0
+    started = [time.monotonic()]
 
     def make_world(host: Node, scenario: Scenario, render_workers: int) -> WorldModel:
         if scenario.lockstep:
@@ -117,31 +112,20 @@ def main(args: list[str] | None = None) -> int:
         feed.append(Px4PoseFeed(host, drone_plans(scenario), pattern))
         return make_external_world(world_config(scenario), feed[0].poses, render_workers=render_workers)
 
-    def bridges(scenario: Scenario) -> list[str]:
-        return [bridge_ready_name(i) for i in range(1, scenario.n_cameras + 1)]
-
-    try:
-        node = WorldNode(node_name=SCENE_NODE, world_factory=make_world, flies_drones=False, extra_ready=bridges,
+    def make_node() -> WorldNode:
+        node = WorldNode(node_name=SCENE_NODE, world_factory=make_world, flies_drones=False,
+                         extra_ready=lambda scenario: [bridge_ready_name(i) for i in range(1, scenario.n_cameras + 1)],
                          start_lead=lambda scenario: run_in(scenario).lead)
-        scene = node
-        started = time.monotonic()
-        ros_io.spin(node, until=lambda: scene.finished)
-        code = node.exit_code
-        if feed:
-            wall = max(time.monotonic() - started, 1e-9)
-            rates = ", ".join(f"{i}: {n / wall:.0f}" for i, n in feed[0].samples.items())
-            node.get_logger().info(f"PX4 odometry samples per second per drone: {rates}")
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    except (ScenarioError, ValueError) as err:
-        print(f"flycam-px4-scene: error: {err}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.world.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+        started[0] = time.monotonic()
+        return node
+
+    def report(node: WorldNode) -> None:
+        wall = max(time.monotonic() - started[0], 1e-9)
+        rates = ", ".join(f"{i}: {n / wall:.0f}" for i, n in feed[0].samples.items())
+        node.get_logger().info(f"PX4 odometry samples received per second per drone (PX4 sends up to 100; best "
+                               f"effort, only the latest counts): {rates}")
+
+    return run_world_node(make_node, prog="flycam-px4-scene", args=args, on_finish=report)
 
 
 if __name__ == "__main__":

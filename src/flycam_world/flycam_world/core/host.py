@@ -55,8 +55,9 @@ DISCOVERY_SETTLE_S = 3.5
 """[s] the start waits at least this long after the host is made, checking for duplicate agent ids: a
 process already on the domain (a second agent with a taken id) is then in the graph, not only the ones
 that said ready first. A participant older than its initial announcements (3 s here) announces itself
-every 3 s (Fast DDS's default announcement period), and one was measured to appear in a new world's
-graph 1.4 s after the others; one period and a margin covers it."""
+every 3 s (Fast DDS's default announcement period): a rogue agent that had been on the domain for 5 s
+said ready 1.2 s after the run's own agents, 0.8 s after a world had started without seeing it. One
+period and a margin covers it."""
 _MS_PER_S = 1000.0
 
 

@@ -48,6 +48,7 @@ __all__ = [
     "build_trajectory",
     "heading_deviation_deg",
     "load_trajectory",
+    "run_length",
     "trajectory_path",
     "write_trajectory_csv",
 ]
@@ -391,3 +392,8 @@ def load_trajectory(name_or_path: str | Path, height: float = 0.0) -> Trajectory
     xy = np.column_stack([columns["x"], columns["y"]])
     vxy = np.column_stack([columns["vx"], columns["vy"]])
     return _with_height(name, t, xy, vxy, height)
+
+
+def run_length(trajectory: str | Path, steps: int) -> int:
+    """K, the steps of a run: ``steps`` when it is > 0 (the scenario's ``steps``), else the whole trajectory."""
+    return steps if steps > 0 else load_trajectory(trajectory).steps

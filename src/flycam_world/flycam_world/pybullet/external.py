@@ -61,13 +61,11 @@ class ExternalWorld(World):
             raise ValueError(f"ExternalWorld: pose_source must be callable, got {type(pose_source).__name__}")
         self._pose_source = pose_source
         self._latest: dict[int, RigidBodyState] = {}
-        self.pose_updates: dict[int, int] = {}  # per drone: steps at which the source had a pose for it
         super().__init__(config, neighbour_map=neighbour_map, render_workers=render_workers)
 
     def _create_drone(self, agent_id: int, position: FloatArray, yaw: float, velocity: FloatArray) -> RigidBodyState:
         state = super()._create_drone(agent_id, position, yaw, velocity)
         self._latest[agent_id] = state
-        self.pose_updates[agent_id] = 0
         return state
 
     def _read_states(self) -> dict[int, RigidBodyState]:
@@ -81,7 +79,6 @@ class ExternalWorld(World):
                 raise ValueError(f"ExternalWorld: the pose of drone {i} must be a RigidBodyState, "
                                  f"got {type(state).__name__}")
             self._latest[i] = state
-            self.pose_updates[i] += 1
             p.resetBasePositionAndOrientation(self._drones[i].body_id, state.position.tolist(),
                                               matrix_to_quat(state.rotation).tolist(),
                                               physicsClientId=self._client)

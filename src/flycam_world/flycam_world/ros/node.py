@@ -52,9 +52,10 @@ from flycam_world.backends import make_world
 from flycam_world.core.config import world_config
 from flycam_world.core.host import WorldHost
 from flycam_world.core.sensors import Odometry as OdometryReading
-from flycam_world.core.world import AgentObservation, GroundTruth, WorldModel, WorldObservation
+from flycam_world.core.world import AgentObservation, DroneGoal, GroundTruth, WorldModel, WorldObservation
 
-__all__ = ["START_TOPIC", "WorldFactory", "WorldNode", "camera_info_msg", "encode_odometry", "main"]
+__all__ = ["START_TOPIC", "WorldFactory", "WorldNode", "camera_info_msg", "decode_goal_message", "encode_odometry",
+           "main", "run_world_node"]
 
 START_TOPIC = "/flycam/start"
 """flycam_msgs/StepAck (latched), only with a start lead: header stamp = the wall time (epoch) of step 0."""
@@ -268,17 +269,12 @@ class WorldNode(Node):
 
     def _goal_handler(self, agent_id: int) -> Callable[[bytes], None]:
         def handler(data: bytes) -> None:
-            what = f"goal of drone {agent_id}"
             try:
-                msg = cdr.decode_goal(data)
-                what = f"goal of drone {agent_id} step {msg.step}"
-                position = ros_io.finite_values(msg.position, "goal position")
-                velocity = ros_io.finite_values(msg.feedforward_velocity, "goal feed-forward velocity")
-                heading = ros_io.finite_values(msg.heading, "goal heading")
+                sender, step, goal = decode_goal_message(data)
             except ValueError as err:  # CdrError, InputError
-                self.host.reject(what, err)
+                self.host.reject(f"goal of drone {agent_id}", err)
                 return
-            self.host.on_goal(agent_id, msg.agent_id, msg.step, position, velocity, heading)
+            self.host.on_goal(agent_id, sender, step, goal.position, goal.velocity, goal.heading)
         return handler
 
     # ------------------------------------------------------------------ outputs
@@ -310,6 +306,19 @@ class WorldNode(Node):
             int(truth.image_height))
 
 
+def decode_goal_message(data: bytes) -> tuple[int, int, DroneGoal]:
+    """``(sender id, step, goal)`` of a ``flycam_msgs/Goal``'s CDR bytes (odometry frame, ENU axes); ``ValueError``
+    (one line: ``CdrError`` for bad bytes, ``InputError`` naming the field for NaN/inf) otherwise."""
+    msg = cdr.decode_goal(data)
+    try:
+        goal = DroneGoal(position=ros_io.finite_values(msg.position, "goal position"),
+                         velocity=ros_io.finite_values(msg.feedforward_velocity, "goal feed-forward velocity"),
+                         heading=ros_io.finite_values(msg.heading, "goal heading"))
+    except ValueError as err:
+        raise ros_io.InputError(f"step {msg.step}: {err}") from err
+    return int(msg.agent_id), int(msg.step), goal
+
+
 def encode_odometry(stamp: int, odom_frame: str, base_link: str, odometry: OdometryReading) -> bytes:
     """``nav_msgs/Odometry`` CDR bytes of ``odometry`` at ``stamp`` [ns]: pose in ``odom_frame``, twist in the
     child (body) frame ``base_link`` (REP-105), no covariance."""
@@ -318,20 +327,25 @@ def encode_odometry(stamp: int, odom_frame: str, base_link: str, odometry: Odome
                                (body @ odometry.linear_velocity).tolist(), odometry.angular_velocity.tolist())
 
 
-def main(args: list[str] | None = None) -> int:
-    """Entry point ``world``: runs the trajectory to its end, then exits (0, or 1 on a failed start)."""
+def run_world_node(make_node: Callable[[], WorldNode], *, prog: str, args: list[str] | None = None,
+                   on_finish: Callable[[WorldNode], None] | None = None) -> int:
+    """Init ROS, build a world node with ``make_node``, spin it until the run is over, shut down: the exit code
+    (the node's: 0, or 1 on a failed start; 130 on a signal; 2 with one line on stderr, ``prog: error: ...``,
+    for a bad scenario, trajectory or backend). ``on_finish`` runs after a run that ended by itself."""
     rclpy.init(args=args)
     node: WorldNode | None = None
     code = 0
     try:
-        node = WorldNode()
+        node = make_node()
         world_node = node
         ros_io.spin(node, until=lambda: world_node.finished)
         code = node.exit_code
+        if on_finish is not None:
+            on_finish(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 130
     except ValueError as err:  # ScenarioError, bad trajectory or backend: one line, no traceback
-        print(f"flycam world: error: {err}", file=sys.stderr)
+        print(f"{prog}: error: {err}", file=sys.stderr)
         code = 2
     finally:
         if node is not None:
@@ -339,6 +353,11 @@ def main(args: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point ``world``: runs the trajectory to its end, then exits (0, or 1 on a failed start)."""
+    return run_world_node(WorldNode, prog="flycam world", args=args)
 
 
 if __name__ == "__main__":
