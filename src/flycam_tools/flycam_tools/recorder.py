@@ -45,7 +45,6 @@ from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
@@ -60,23 +59,9 @@ from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, Velocit
 from flycam_tools.bag import RUN_COMPLETE, RUN_STATUS_KEY, RunWriter
 from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
-from flycam_tools.live_metrics import ground_truth_row
 from flycam_tools.metrics import GroundTruthSeries, view_ratio
 from flycam_tools.progress import WRITE_PERIOD_S, Progress, part_of_run, write_progress
-from flycam_tools.scene3d import (
-    MARKER_TYPE,
-    MARKERS_TOPIC,
-    TARGET_FRAME,
-    TF_STATIC_TOPIC,
-    TF_TOPIC,
-    TF_TYPE,
-    WORLD_FRAME,
-    base_frame,
-    odom_frame,
-    scene_markers,
-    tf_message,
-    transform,
-)
+from flycam_tools.scene3d import SCENE_TOPICS, SceneBuilder, SceneMessage
 from flycam_world.core.trajectories import run_length
 
 __all__ = ["RecordedTopic", "RecorderNode", "main", "run_topics"]
@@ -142,11 +127,11 @@ class RecorderNode(Node):
         for topic in self.topics:  # fixed connection order: same run, same bag
             self.writer.add_topic(topic.name, topic.msgtype)
         self.writer.add_topic(ros_io.STEP_ACK_TOPIC, _msgtype(StepAck))  # its own acks, written as sent
-        for name, msgtype in ((TF_STATIC_TOPIC, TF_TYPE), (TF_TOPIC, TF_TYPE), (MARKERS_TOPIC, MARKER_TYPE)):
+        for name, msgtype in SCENE_TOPICS:
             self.writer.add_topic(name, msgtype)  # the 3D scene it makes from what it records
-        self.ids = list(range(1, self.scenario.n_cameras + 1))
-        self.stabilised = self.scenario.camera_mount in STABILISED_MOUNTS
-        self.origins_written = False
+        self.scene = SceneBuilder(self.writer.typestore, range(1, self.scenario.n_cameras + 1),
+                                  stabilised=self.scenario.camera_mount in STABILISED_MOUNTS,
+                                  target_size=self.scenario.target_size)
         self.scene_written = 0  # messages of the scene (/tf, /tf_static, /flycam/markers) written
         self.pending: dict[int, dict[str, bytes]] = {}
         # latched messages (camera infos, a rigid camera's mountings) arrive in DDS delivery order: they are held
@@ -256,8 +241,7 @@ class RecorderNode(Node):
                 stamp = cdr.stamp_ns(data, topic.name)
                 self.writer.write_raw(topic.name, topic.msgtype, data, timestamp_ns=stamp)
                 if topic.msg_class is TransformStamped:  # a rigid camera's mounting: a static transform
-                    self._write_scene_message(TF_STATIC_TOPIC, tf_message(self.writer.typestore, [
-                        self._mounting_transform(data, stamp)]), stamp)
+                    self._write_scene_message(self.scene.latched_mounting(data, stamp), stamp)
         self.latched_written = True
 
     def _write_step(self, step: int) -> None:
@@ -277,7 +261,8 @@ class RecorderNode(Node):
             self.acks_sent += 1
         self.next_step = step + 1
         truth = self._truth(bucket.get(ros_io.GROUND_TRUTH_TOPIC), step)
-        self._write_scene(bucket, stamp, truth)
+        for message in self.scene.step(bucket, stamp, truth):
+            self._write_scene_message(message, stamp)
         self._progress(truth)
 
     def _truth(self, data: bytes | None, step: int) -> GroundTruthSeries | None:
@@ -285,46 +270,14 @@ class RecorderNode(Node):
         if data is None:
             return None
         try:
-            return ground_truth_row(deserialize_message(data, WorldState))
+            return self.scene.truth(data)
         except ValueError as err:
             self.get_logger().warning(f"step {step}: ground truth unusable for the 3D scene: {err}")
             return None
 
-    def _write_scene_message(self, topic: str, msg: Any, stamp: int) -> None:
-        self.writer.write(topic, msg, timestamp_ns=stamp)
+    def _write_scene_message(self, message: SceneMessage, stamp: int) -> None:
+        self.writer.write(message.topic, message.msg, timestamp_ns=stamp)
         self.scene_written += 1
-
-    def _mounting_transform(self, data: bytes, stamp: int) -> Any:
-        """base_link -> camera_optical of a camera/mounting message's CDR (its frames are those of the contract)."""
-        mounting = cdr.decode_transform(data)
-        return transform(self.writer.typestore, mounting.frame_id, mounting.child_frame_id, stamp,
-                         mounting.translation, mounting.rotation)
-
-    def _write_scene(self, bucket: dict[str, bytes], stamp: int, truth: GroundTruthSeries | None) -> None:
-        """/tf_static (once, from the first ground truth), /tf and /flycam/markers of one step."""
-        ts = self.writer.typestore
-        if not self.origins_written and truth is not None and truth.odom_origin is not None:
-            static = [transform(ts, WORLD_FRAME, odom_frame(int(i)), stamp, origin)
-                      for i, origin in zip(truth.agent_ids, truth.odom_origin, strict=True)]
-            self._write_scene_message(TF_STATIC_TOPIC, tf_message(ts, static), stamp)
-            self.origins_written = True
-        transforms = []
-        for i in self.ids:
-            odom_data = bucket.get(ros_io.drone_topic(i, ros_io.ODOM))
-            if odom_data is not None:
-                odom = cdr.decode_odometry(odom_data)
-                transforms.append(transform(ts, odom_frame(i), base_frame(i), stamp, odom.position,
-                                            odom.orientation))
-            mounting = bucket.get(ros_io.drone_topic(i, ros_io.MOUNTING)) if self.stabilised else None
-            if mounting is not None:
-                transforms.append(self._mounting_transform(mounting, stamp))
-        if truth is not None:
-            transforms.append(transform(ts, WORLD_FRAME, TARGET_FRAME, stamp, truth.target_position[0]))
-        if transforms:
-            self._write_scene_message(TF_TOPIC, tf_message(ts, transforms), stamp)
-        if truth is not None:
-            self._write_scene_message(MARKERS_TOPIC, scene_markers(ts, truth, 0, target_size=self.scenario.target_size),
-                                      stamp)
 
     def _progress(self, truth: GroundTruthSeries | None) -> None:
         """Update the progress file (at most every WRITE_PERIOD_S, and at the last step) and the log."""

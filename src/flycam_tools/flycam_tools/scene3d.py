@@ -17,6 +17,10 @@ records (the agents' inputs are unchanged):
   the optical axis of every camera down to the ground, the cameras' footprints on the ground
   (:func:`flycam_tools.footprints.footprint`) and the formation ring (drones in id order).
 
+One builder, two sinks: :class:`SceneBuilder` turns a step's recorded messages (CDR bytes, as
+they arrive) into these scene messages; the recorder writes them into the bag and the live view
+(:mod:`flycam_tools.live_view`) serialises the same objects for Foxglove, so the two cannot differ.
+
 tf2_msgs is not a PyPI wheel, so every message here is built and serialized with rosbags' ROS 2
 Jazzy typestore (standard definitions, as a stock Jazzy install has them). Pure Python + numpy:
 no rclpy.
@@ -24,7 +28,9 @@ no rclpy.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import struct
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,25 +38,34 @@ from rosbags.typesys.store import Typestore
 
 from flycam_agent.common.contract import (
     GLOBAL_TOPIC_TYPES,
+    GROUND_TRUTH_TOPIC,
     MARKERS_TOPIC,
+    MOUNTING,
     NS_PER_S,
+    ODOM,
     TARGET_FRAME,
     TF_STATIC_TOPIC,
     TF_TOPIC,
     WORLD_FRAME,
+    drone_topic,
 )
 from flycam_agent.common.geometry import FloatArray
+from flycam_agent.ros import cdr
 from flycam_tools.footprints import GROUND_Z_M, footprint, ground_hit
+from flycam_tools.live_metrics import ground_truth_row
 from flycam_tools.metrics import GroundTruthSeries
 
 __all__ = [
     "MARKERS_TOPIC",
     "MARKER_TYPE",
+    "SCENE_TOPICS",
     "TARGET_FRAME",
     "TF_STATIC_TOPIC",
     "TF_TOPIC",
     "TF_TYPE",
     "WORLD_FRAME",
+    "SceneBuilder",
+    "SceneMessage",
     "base_frame",
     "camera_frame",
     "drone_colour",
@@ -62,6 +77,10 @@ __all__ = [
 
 TF_TYPE = GLOBAL_TOPIC_TYPES[TF_TOPIC]
 MARKER_TYPE = GLOBAL_TOPIC_TYPES[MARKERS_TOPIC]
+WORLD_STATE_TYPE = GLOBAL_TOPIC_TYPES[GROUND_TRUTH_TOPIC]
+SCENE_TOPICS: tuple[tuple[str, str], ...] = (
+    (TF_STATIC_TOPIC, TF_TYPE), (TF_TOPIC, TF_TYPE), (MARKERS_TOPIC, MARKER_TYPE))
+"""The topics of the 3D scene (name, rosbags type name), in the order a bag adds them."""
 
 # visualization_msgs/Marker constants
 CUBE, LINE_STRIP, LINE_LIST, TEXT_VIEW_FACING = 1, 4, 5, 9
@@ -226,3 +245,87 @@ def scene_markers(ts: Typestore, gt: GroundTruthSeries, row: int, *, target_size
         markers.append(_marker(ts, stamp_ns, "formation", 0, LINE_STRIP, rgba=RING_RGBA,
                                scale=(RING_WIDTH_M, 0.0, 0.0), points=ring))
     return ts.types[MARKER_TYPE](markers=markers)
+
+
+@dataclass(frozen=True)
+class SceneMessage:
+    """One message of the 3D scene: its topic, type name (``pkg/msg/Name``) and rosbags message object."""
+
+    topic: str
+    msgtype: str
+    msg: Any
+
+
+class SceneBuilder:
+    """The 3D scene of a run from the messages of each step, as CDR bytes keyed by topic.
+
+    Args:
+        typestore: a rosbags typestore with the flycam messages (:func:`flycam_tools.bag.flycam_typestore`).
+        agent_ids: the drones' ids, in order.
+        stabilised: the camera mount is stabilised (``camera/mounting`` per step) rather than rigid (latched).
+        target_size: edge of the target cube [m].
+
+    ``static`` holds every ``/tf_static`` message built so far, for a sink that re-sends them to late joiners.
+    """
+
+    def __init__(self, typestore: Typestore, agent_ids: Sequence[int], *, stabilised: bool,
+                 target_size: float) -> None:
+        self.typestore = typestore
+        self.agent_ids = [int(i) for i in agent_ids]
+        self.stabilised = stabilised
+        self.target_size = float(target_size)
+        self.origins_built = False
+        self.static: list[SceneMessage] = []
+
+    def truth(self, data: bytes | memoryview) -> GroundTruthSeries:
+        """The one-step ground truth of a /flycam/ground_truth message's CDR. Raises ValueError when unusable."""
+        try:
+            msg = self.typestore.deserialize_cdr(bytes(data), WORLD_STATE_TYPE)
+        except (ValueError, IndexError, struct.error) as err:  # rosbags' errors of a short or garbled payload
+            raise ValueError(f"undecodable {WORLD_STATE_TYPE}: {err}") from err
+        return ground_truth_row(msg)
+
+    def mounting_transform(self, data: bytes | memoryview, stamp_ns: int) -> Any:
+        """base_link -> camera_optical of a camera/mounting message's CDR (its frames are those of the contract)."""
+        mounting = cdr.decode_transform(data)
+        return transform(self.typestore, mounting.frame_id, mounting.child_frame_id, stamp_ns,
+                         mounting.translation, mounting.rotation)
+
+    def latched_mounting(self, data: bytes | memoryview, stamp_ns: int) -> SceneMessage:
+        """A rigid camera's latched mounting as a /tf_static message."""
+        return self._static(tf_message(self.typestore, [self.mounting_transform(data, stamp_ns)]))
+
+    def step(self, bucket: Mapping[str, bytes], stamp_ns: int, truth: GroundTruthSeries | None) -> list[SceneMessage]:
+        """The scene of one step: /tf_static (once, from the first ground truth with odometry origins), /tf
+        (odom -> base_link per drone from its odometry, base_link -> camera_optical of a stabilised mount,
+        world -> target) and /flycam/markers, from the step's messages that are in ``bucket``."""
+        ts = self.typestore
+        out: list[SceneMessage] = []
+        if not self.origins_built and truth is not None and truth.odom_origin is not None:
+            static = [transform(ts, WORLD_FRAME, odom_frame(int(i)), stamp_ns, origin)
+                      for i, origin in zip(truth.agent_ids, truth.odom_origin, strict=True)]
+            out.append(self._static(tf_message(ts, static)))
+            self.origins_built = True
+        transforms = []
+        for i in self.agent_ids:
+            odom_data = bucket.get(drone_topic(i, ODOM))
+            if odom_data is not None:
+                odom = cdr.decode_odometry(odom_data)
+                transforms.append(transform(ts, odom_frame(i), base_frame(i), stamp_ns, odom.position,
+                                            odom.orientation))
+            mounting = bucket.get(drone_topic(i, MOUNTING)) if self.stabilised else None
+            if mounting is not None:
+                transforms.append(self.mounting_transform(mounting, stamp_ns))
+        if truth is not None:
+            transforms.append(transform(ts, WORLD_FRAME, TARGET_FRAME, stamp_ns, truth.target_position[0]))
+        if transforms:
+            out.append(SceneMessage(TF_TOPIC, TF_TYPE, tf_message(ts, transforms)))
+        if truth is not None:
+            out.append(SceneMessage(MARKERS_TOPIC, MARKER_TYPE,
+                                    scene_markers(ts, truth, 0, target_size=self.target_size)))
+        return out
+
+    def _static(self, msg: Any) -> SceneMessage:
+        message = SceneMessage(TF_STATIC_TOPIC, TF_TYPE, msg)
+        self.static.append(message)
+        return message
