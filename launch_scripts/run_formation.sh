@@ -10,6 +10,9 @@
 #   --out DIR                     output directory (default runs/<date-time>, a new one per run)
 #   --overwrite                   reuse a DIR that is not empty, replacing the run in it
 #   --start-timeout SEC           give up if not all processes are matched by then (default 120)
+#   --live                        also serve the run to Foxglove while it flies (flycam-live-view,
+#                                 ws://localhost:8765; docs/LIVE_VIEW.md)
+#   --live-port PORT              the live view's port (default 8765; implies --live)
 #
 # Writes DIR/scenario.yaml, DIR/bag/ (rosbag2 MCAP), DIR/logs/<process>.log, DIR/judge/ and
 # DIR/summary.json (the judge's report of the bag). The scenario is checked before anything is
@@ -34,6 +37,8 @@ overwrite=0
 mode=""
 world_impl="pybullet"
 start_timeout=120.0
+live=0
+live_port=8765
 STOP_GRACE_S=15
 while [ $# -gt 0 ]; do
   case "$1" in --*=*) set -- "${1%%=*}" "${1#*=}" "${@:2}" ;; esac  # --name=value -> --name value
@@ -46,6 +51,8 @@ while [ $# -gt 0 ]; do
     --free-running) mode="false"; shift ;;
     --world) [ $# -ge 2 ] || die "--world needs a value"; world_impl="$2"; shift 2 ;;
     --start-timeout) [ $# -ge 2 ] || die "--start-timeout needs a value"; start_timeout="$2"; shift 2 ;;
+    --live) live=1; shift ;;
+    --live-port) [ $# -ge 2 ] || die "--live-port needs a value"; live=1; live_port="$2"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     *) die "unknown option $1 (see --help)" ;;
   esac
@@ -55,6 +62,10 @@ case "$world_impl" in
   pybullet|kinematic) ;;
   *) die "--world must be pybullet or kinematic, got $world_impl" ;;
 esac
+case "$live_port" in
+  ''|*[!0-9]*) die "--live-port must be a port number (0..65535), got $live_port" ;;
+esac
+[ "$live_port" -le 65535 ] || die "--live-port must be a port number (0..65535), got $live_port"
 
 # Validate and resolve the scenario once, before anything is written; every process reads the same file.
 params_tmp_dir="$(mktemp -d -t flycam-scenario-XXXXXX)"
@@ -109,6 +120,10 @@ trap on_signal INT TERM
 
 echo "run_formation: N=$n, domain $ROS_DOMAIN_ID, output $out"
 start recorder python -m flycam_tools.recorder --out "$out/bag" --progress "$progress_file" "${ros[@]}"
+if [ "$live" -eq 1 ]; then
+  start live_view python -m flycam_tools.live_view --port "$live_port" "${ros[@]}"
+  echo "run_formation: live view: Foxglove -> Open connection -> Foxglove WebSocket -> ws://localhost:$live_port"
+fi
 for i in $(seq 1 "$n"); do
   start "fc$i" python -m flycam_agent.ros.node "${ros[@]}" -r "__ns:=/fc$i"
 done

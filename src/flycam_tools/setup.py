@@ -28,6 +28,7 @@ setup(
             "flycam-replay = flycam_tools.replay:main",
             "flycam-director = flycam_tools.entry:director",
             "flycam-live-judge = flycam_tools.live_judge:main",
+            "flycam-live-view = flycam_tools.live_view:main",
             "flycam-sweep = flycam_tools.sweep:main",
             "flycam-figures = flycam_tools.figures:main",
         ],

@@ -427,11 +427,13 @@ def open_bag(path: str | os.PathLike[str]) -> Iterator[Reader]:
             reader.close()
 
 
-def _guarded(bag: Path, reader: Reader, connections: Sequence[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
-    """``reader.messages(connections)`` with the storage's read errors turned into BagError (only those)."""
+def _guarded(bag: Path, reader: Reader, connections: Sequence[Connection],
+             start_ns: int | None = None) -> Iterator[tuple[Connection, int, bytes]]:
+    """``reader.messages(connections, start=start_ns)`` with the storage's read errors turned into BagError (only
+    those)."""
     if not connections:
         return
-    iterator = iter(reader.messages(connections=connections))
+    iterator = iter(reader.messages(connections=connections, start=start_ns))
     while True:
         try:
             conn, timestamp, data = next(iterator)
@@ -450,26 +452,30 @@ def _decode(bag: Path, typestore: Typestore, data: bytes, conn: Connection) -> A
 
 
 def iter_messages(
-    path: str | os.PathLike[str], *, topics: Iterable[str] | None = None, raw: bool = False
+    path: str | os.PathLike[str], *, topics: Iterable[str] | None = None, raw: bool = False,
+    start_ns: int | None = None,
 ) -> Iterator[tuple[str, str, int, Any]]:
     """Yield ``(topic, msgtype, timestamp_ns, message)`` of a bag in record-time order.
 
     ``message`` is a rosbags message object (``raw=False``) or the CDR bytes. ``topics`` limits
-    the topics read. Raises :class:`~flycam_tools.errors.BagError` on an unreadable bag.
+    the topics read, ``start_ns`` skips the messages recorded before it. Raises
+    :class:`~flycam_tools.errors.BagError` on an unreadable bag.
     """
     bag = Path(path)
     typestore = None if raw else flycam_typestore()
     wanted = None if topics is None else set(topics)
     with open_bag(bag) as reader:
         connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
-        for conn, timestamp, data in _guarded(bag, reader, connections):
+        for conn, timestamp, data in _guarded(bag, reader, connections, start_ns):
             yield conn.topic, conn.msgtype, timestamp, data if typestore is None else _decode(bag, typestore, data,
                                                                                                 conn)
 
 
-def iter_raw_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-    """The messages of a bag (only ``topics`` when given) in record-time order, as :class:`BagMessage`."""
-    for topic, msgtype, timestamp, data in iter_messages(path, topics=topics, raw=True):
+def iter_raw_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
+                      start_ns: int | None = None) -> Iterator[BagMessage]:
+    """The messages of a bag (only ``topics`` when given; from ``start_ns`` on when given) in record-time order, as
+    :class:`BagMessage`."""
+    for topic, msgtype, timestamp, data in iter_messages(path, topics=topics, raw=True, start_ns=start_ns):
         yield BagMessage(topic, msgtype, timestamp, data)
 
 

@@ -1,11 +1,13 @@
 """flycam messages to the measures' arrays: one reading of ``flycam_msgs/WorldState`` for every tool.
 
 Duck-typed on the field names, so it takes rosbags message objects (bags: the judge, replay) and
-rclpy ones (the live judge) alike. Pure numpy: no rclpy, no rosbags import.
+rclpy ones (the live judge) alike. Pure numpy: no rclpy, no rosbags import (:func:`message_class`
+imports a generated message package by name, for the ROS nodes that subscribe or publish by type name).
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -13,9 +15,10 @@ import numpy as np
 
 from flycam_agent.common.contract import NS_PER_S
 from flycam_agent.common.geometry import quat_to_matrix
+from flycam_tools.errors import ReplayError
 from flycam_tools.metrics import GroundTruthSeries
 
-__all__ = ["ground_truth_series", "stamp_seconds"]
+__all__ = ["ground_truth_series", "message_class", "stamp_seconds"]
 
 
 def stamp_seconds(header: Any) -> float:
@@ -88,3 +91,22 @@ def ground_truth_series(messages: Sequence[Any]) -> GroundTruthSeries:
         drone_orientation=drone_orientation,
         odom_origin=odom_origin,
     )
+
+
+def message_class(msgtype: str) -> type:
+    """The rclpy message class of a type name ``pkg/msg/Name`` (imports ``pkg.msg``)."""
+    parts = msgtype.split("/")
+    if len(parts) != 3 or parts[1] != "msg" or not all(parts):
+        raise ReplayError(f"message type {msgtype!r} is not of the form pkg/msg/Name")
+    package, _, name = parts
+    try:
+        module = importlib.import_module(f"{package}.msg")
+        cls = getattr(module, name)
+    except (ImportError, AttributeError) as err:
+        raise ReplayError(
+            f"cannot import the message class of {msgtype} ({package}.msg.{name}): is {package} built and "
+            f"launch_scripts/env.sh sourced?"
+        ) from err
+    if not isinstance(cls, type):
+        raise ReplayError(f"{package}.msg.{name} is not a message class")
+    return cls

@@ -30,6 +30,15 @@ Latched topics (``camera/mounting``, ``/flycam/ready``) are published transient-
 the originals. At the end the replay waits for every subscriber to acknowledge the last
 messages before it leaves.
 
+Live view::
+
+    flycam-replay BAG --live [--rate R] [--port 8765] [--host 127.0.0.1]
+
+serves the bag to Foxglove over a WebSocket, with the channels of ``flycam-live-view`` (the bag's
+3D scene, camera images and infos, detections, and the view ratio of every step from its ground
+truth), at R x the recorded pace, with Foxglove's play / pause / speed / seek; it keeps serving
+after the end (seek back) until Ctrl-C. See :mod:`flycam_tools.live_view`.
+
 Open-loop regression::
 
     flycam-replay BAG --open-loop [--set name=value ...] [--out DIR] [--record NEWBAG] [--steps K]
@@ -44,7 +53,6 @@ Errors print one line ``flycam-replay: error: ...`` and exit 2; Ctrl-C exits 130
 from __future__ import annotations
 
 import argparse
-import importlib
 import math
 import sys
 import time
@@ -71,6 +79,10 @@ from flycam_agent.ros import ros_io
 from flycam_tools.bag import CLOCK_TOPIC, NS_PER_S, bag_topics, iter_raw_messages
 from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError, ReplayError
+from flycam_tools.live_view import DEFAULT_HOST as LIVE_HOST
+from flycam_tools.live_view import DEFAULT_PORT as LIVE_PORT
+from flycam_tools.live_view import MAX_PORT, serve_bag
+from flycam_tools.messages import message_class
 from flycam_tools.openloop import OpenLoopOptions, default_output_dir, open_loop
 
 __all__ = [
@@ -99,25 +111,6 @@ DEFAULT_WAIT_TIMEOUT_S = 60.0
 RATE_MODE_DEPTH = 1000
 WAIT_POLL_S = 0.01
 LATCHED_SUFFIXES = (f"/{ros_io.MOUNTING}", f"/{ros_io.CAMERA_INFO}", ros_io.READY_TOPIC, contract.TF_STATIC_TOPIC)
-
-
-def message_class(msgtype: str) -> type:
-    """The rclpy message class of a type name ``pkg/msg/Name`` (imports ``pkg.msg``)."""
-    parts = msgtype.split("/")
-    if len(parts) != 3 or parts[1] != "msg" or not all(parts):
-        raise ReplayError(f"message type {msgtype!r} is not of the form pkg/msg/Name")
-    package, _, name = parts
-    try:
-        module = importlib.import_module(f"{package}.msg")
-        cls = getattr(module, name)
-    except (ImportError, AttributeError) as err:
-        raise ReplayError(
-            f"cannot import the message class of {msgtype} ({package}.msg.{name}): is {package} built and "
-            f"launch_scripts/env.sh sourced?"
-        ) from err
-    if not isinstance(cls, type):
-        raise ReplayError(f"{package}.msg.{name} is not a message class")
-    return cls
 
 
 def is_latched(topic: str) -> bool:
@@ -301,6 +294,12 @@ def _parser() -> argparse.ArgumentParser:
                         help="wait until every replayed topic has N subscribers before starting (default 0)")
     parser.add_argument("--wait-timeout", type=float, default=DEFAULT_WAIT_TIMEOUT_S, metavar="S",
                         help=f"give up waiting for subscribers after S seconds (default {DEFAULT_WAIT_TIMEOUT_S:g})")
+    live = parser.add_argument_group("live view (Foxglove)")
+    live.add_argument("--live", action="store_true",
+                      help="serve the bag to Foxglove over a WebSocket (like flycam-live-view) instead of ROS topics")
+    live.add_argument("--port", type=int, default=None, metavar="P", help=f"live view port (default {LIVE_PORT})")
+    live.add_argument("--host", default=None, metavar="H",
+                      help=f"live view address (default {LIVE_HOST}; anything else is reachable by others)")
     loop = parser.add_argument_group("open-loop regression")
     loop.add_argument("--open-loop", action="store_true",
                       help="start fresh agents, feed them the recorded inputs, compare their outputs")
@@ -324,6 +323,13 @@ def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> No
     loop_only = bool(args.assignments) or args.out is not None or args.record is not None or args.steps is not None
     if args.open_loop and playback_only:
         parser.error("--rate, --max-speed, --topics, --clock and --wait-for are playback options, not --open-loop")
+    if args.live and (args.open_loop or args.max_speed or args.topics is not None or args.clock or args.wait_for):
+        parser.error("--live serves the bag at --rate; it does not take --open-loop, --max-speed, --topics, --clock "
+                     "or --wait-for")
+    if not args.live and (args.port is not None or args.host is not None):
+        parser.error("--port and --host need --live")
+    if args.port is not None and not 0 <= args.port <= MAX_PORT:
+        parser.error(f"--port must be in 0..{MAX_PORT}, got {args.port}")
     if not args.open_loop and loop_only:
         parser.error("--set, --out, --record and --steps need --open-loop")
 
@@ -344,6 +350,22 @@ def _run_playback(node: Node, args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _run_live(args: argparse.Namespace) -> int:
+    """``--live``: serve the bag to Foxglove until Ctrl-C (no ROS)."""
+    try:
+        serve_bag(args.bag, rate=DEFAULT_RATE if args.rate is None else args.rate,
+                  host=LIVE_HOST if args.host is None else args.host,
+                  port=LIVE_PORT if args.port is None else args.port,
+                  log=lambda line: print(f"{PROG}: {line}", flush=True))
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (FlycamError, OSError, ValueError) as err:
+        print(f"{PROG}: error: {FlycamError(str(err))}", file=sys.stderr)
+        return EXIT_ERROR
+    return EXIT_OK
+
+
 def _run_open_loop(node: Node, args: argparse.Namespace) -> int:
     options = OpenLoopOptions(
         assignments=tuple(args.assignments),
@@ -361,6 +383,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(remove_ros_args(all_args)[1:])
     _check_args(parser, args)
+    if args.live:
+        return _run_live(args)
     rclpy.init(args=all_args)
     node: Any = None
     try:

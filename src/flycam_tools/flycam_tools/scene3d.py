@@ -64,11 +64,13 @@ __all__ = [
     "TF_TOPIC",
     "TF_TYPE",
     "WORLD_FRAME",
+    "WORLD_STATE_TYPE",
     "SceneBuilder",
     "SceneMessage",
     "base_frame",
     "camera_frame",
     "drone_colour",
+    "ground_truth_of_cdr",
     "odom_frame",
     "scene_markers",
     "tf_message",
@@ -247,6 +249,15 @@ def scene_markers(ts: Typestore, gt: GroundTruthSeries, row: int, *, target_size
     return ts.types[MARKER_TYPE](markers=markers)
 
 
+def ground_truth_of_cdr(typestore: Typestore, data: bytes | memoryview) -> GroundTruthSeries:
+    """The one-step ground truth of a /flycam/ground_truth message's CDR. Raises ValueError when unusable."""
+    try:
+        msg = typestore.deserialize_cdr(bytes(data), WORLD_STATE_TYPE)
+    except (ValueError, IndexError, struct.error) as err:  # rosbags' errors of a short or garbled payload
+        raise ValueError(f"undecodable {WORLD_STATE_TYPE}: {err}") from err
+    return ground_truth_row(msg)
+
+
 @dataclass(frozen=True)
 class SceneMessage:
     """One message of the 3D scene: its topic, type name (``pkg/msg/Name``) and rosbags message object."""
@@ -279,11 +290,7 @@ class SceneBuilder:
 
     def truth(self, data: bytes | memoryview) -> GroundTruthSeries:
         """The one-step ground truth of a /flycam/ground_truth message's CDR. Raises ValueError when unusable."""
-        try:
-            msg = self.typestore.deserialize_cdr(bytes(data), WORLD_STATE_TYPE)
-        except (ValueError, IndexError, struct.error) as err:  # rosbags' errors of a short or garbled payload
-            raise ValueError(f"undecodable {WORLD_STATE_TYPE}: {err}") from err
-        return ground_truth_row(msg)
+        return ground_truth_of_cdr(self.typestore, data)
 
     def mounting_transform(self, data: bytes | memoryview, stamp_ns: int) -> Any:
         """base_link -> camera_optical of a camera/mounting message's CDR (its frames are those of the contract)."""
