@@ -24,6 +24,7 @@ from typing import Any
 
 from websockets.exceptions import ConnectionClosed, InvalidHandshake
 from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Subprotocol
 
 __all__ = ["SUBPROTOCOLS", "Channel", "LiveClient", "Received", "main"]
 
@@ -71,7 +72,8 @@ class LiveClient:
         deadline = time.monotonic() + timeout_s
         while True:
             try:
-                ws = connect(url, subprotocols=SUBPROTOCOLS, proxy=None, open_timeout=5.0, max_size=None)  # type: ignore[arg-type]
+                ws = connect(url, subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS], proxy=None,
+                             open_timeout=5.0, max_size=None, legacy=True)
                 break
             except (OSError, InvalidHandshake, TimeoutError):
                 if time.monotonic() > deadline:
