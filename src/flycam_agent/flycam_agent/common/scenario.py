@@ -33,6 +33,7 @@ import yaml
 from flycam_agent.common.params import BOUNDS, altitude_problem, gain_alpha_max_problem, neighbours_problem, problem
 
 __all__ = [
+    "FIELD_TYPES",
     "PRESETS",
     "Scenario",
     "ScenarioError",
@@ -154,7 +155,7 @@ class Scenario:
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            _check_type(field.name, value, _FIELD_TYPES[field.name])
+            _check_type(field.name, value, FIELD_TYPES[field.name])
         for name in BOUNDS:  # the shared table of allowed values (params.py)
             text = problem(name, getattr(self, name))
             _require(text is None, name, getattr(self, name), text or "")
@@ -173,10 +174,12 @@ class Scenario:
         return dataclasses.asdict(self)
 
 
-_FIELD_TYPES: dict[str, type] = {
+FIELD_TYPES: dict[str, type] = {
     field.name: {"int": int, "float": float, "str": str, "bool": bool}[str(field.type)]
     for field in dataclasses.fields(Scenario)
 }
+"""The Python type of every scenario field (int, float, str, bool), read off the dataclass: the one table of
+field types (the ROS parameter declarations of :mod:`flycam_agent.ros.ros_io` use it too)."""
 
 
 def _check_type(name: str, value: Any, expected: type) -> None:
@@ -201,7 +204,7 @@ def _require(condition: bool, name: str, value: Any, message: str) -> None:
 
 def _coerce(name: str, value: Any) -> Any:
     """Ints are accepted where floats are expected (YAML writes 15 for 15.0)."""
-    if _FIELD_TYPES[name] is float and isinstance(value, int) and not isinstance(value, bool):
+    if FIELD_TYPES[name] is float and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     return value
 
@@ -213,7 +216,7 @@ def from_mapping(values: Mapping[str, Any], *, source: str, origins: Mapping[str
     where that key's value came from (e.g. ``"--n 2"``, an option typed on the command line).
     """
     where = dict(origins or {})
-    known = set(_FIELD_TYPES)
+    known = set(FIELD_TYPES)
     for key in values:
         if key not in known:
             hint = difflib.get_close_matches(str(key), sorted(known), n=1)

@@ -42,7 +42,7 @@ from flycam_agent.common.contract import (  # the names every node uses, from th
     ns_of_step,
 )
 from flycam_agent.common.geometry import FloatArray
-from flycam_agent.common.scenario import Scenario, ScenarioError, from_mapping
+from flycam_agent.common.scenario import FIELD_TYPES, Scenario, ScenarioError, from_mapping
 
 __all__ = [
     "CAMERA_INFO",
@@ -118,12 +118,11 @@ def declare_scenario(node: Node) -> Scenario:
     The values come from the scenario params file (``--params-file``, shared under ``/**``).
     Raises :class:`ScenarioError` with one line on a bad value.
     """
-    from flycam_agent.common.scenario import _FIELD_TYPES  # the one table of field types
 
     values: dict[str, Any] = {}
     defaults = Scenario()
     for field in dataclasses.fields(Scenario):
-        python_type = _FIELD_TYPES[field.name]
+        python_type = FIELD_TYPES[field.name]
         descriptor = ParameterDescriptor(
             name=field.name, type=_ros_type(python_type), description=f"scenario value {field.name} (see Scenario)",
             dynamic_typing=python_type is float,  # YAML writes 15 for 15.0
