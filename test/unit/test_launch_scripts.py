@@ -43,6 +43,8 @@ def runs_listing() -> set[str]:
         (["--set=alpah=0.1"], "run_formation: error: --set alpah=0.1: unknown scenario key 'alpah'"),
         (["--camera", "render"], "run_formation: error: argument --camera: invalid choice: 'render'"),
         (["--bogus"], "run_formation: error: unknown option --bogus"),
+        (["--live-port", "web"], "run_formation: error: --live-port must be a port number (0..65535), got web"),
+        (["--live-port=70000"], "run_formation: error: --live-port must be a port number (0..65535), got 70000"),
     ],
 )
 def test_bad_options_are_one_line_and_leave_nothing_behind(tmp_path: Path, args: list[str], error: str) -> None:

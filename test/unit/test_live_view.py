@@ -146,3 +146,28 @@ def test_a_port_in_use_is_one_line(typestore: Any) -> None:
         with pytest.raises(OSError, match=f"cannot serve on 127.0.0.1:{port}") as err:
             LiveServer({}, typestore, port=port)
         assert "\n" not in str(err.value)
+
+
+# ----------------------------------------------------------------------------------------------- command lines
+@pytest.mark.parametrize(("args", "error"), [
+    (["bag", "--port", "9000"], "--port and --host need --live"),
+    (["bag", "--live", "--max-speed"], "--live serves the bag at --rate"),
+    (["bag", "--live", "--port", "70000"], "--port must be in 0..65535, got 70000"),
+])
+def test_replay_live_options_are_checked_in_one_line(args: list[str], error: str,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    from flycam_tools.replay import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(args)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert error in err and len(err.splitlines()) == 1
+
+
+def test_replay_live_of_a_missing_bag_is_one_line(tmp_path: Any, capsys: pytest.CaptureFixture[str]) -> None:
+    from flycam_tools.replay import main
+
+    assert main([str(tmp_path / "nothing"), "--live", "--port", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("flycam-replay: error:") and "nothing" in err and len(err.splitlines()) == 1
