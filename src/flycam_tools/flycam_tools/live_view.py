@@ -285,7 +285,8 @@ class LiveServer:
                 kept = self._latched_data.setdefault(topic, [])
                 if topic != SCENE_TOPICS[0][0]:  # a camera info: the latest counts; /tf_static: every one counts
                     kept.clear()
-                kept.append((bytes(data), stamp_ns))
+                if (bytes(data), stamp_ns) not in kept:  # a replay sends its latched messages again after a seek
+                    kept.append((bytes(data), stamp_ns))
         channel.log(bytes(data), log_time=stamp_ns)
 
     def log_scene(self, message: SceneMessage, stamp_ns: int) -> None:

@@ -142,6 +142,14 @@ def _point(ts: Typestore, v: Sequence[float] | FloatArray) -> Any:
     return ts.types["geometry_msgs/msg/Point"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
+def _points(ts: Typestore, points: Sequence[Sequence[float] | FloatArray] | FloatArray) -> list[Any]:
+    """geometry_msgs/Point of each row (one conversion to Python floats for all: the scene's hot path)."""
+    if not len(points):
+        return []
+    point = ts.types["geometry_msgs/msg/Point"]
+    return [point(x=x, y=y, z=z) for x, y, z in np.asarray(points, dtype=np.float64).reshape(-1, 3).tolist()]
+
+
 def _quaternion(ts: Typestore, q: Sequence[float] | FloatArray) -> Any:
     return ts.types["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
 
@@ -179,7 +187,7 @@ def _marker(
     scale: Sequence[float] = (1.0, 1.0, 1.0),
     position: Sequence[float] | FloatArray = (0.0, 0.0, 0.0),
     orientation: Sequence[float] | FloatArray = (0.0, 0.0, 0.0, 1.0),
-    points: Sequence[Sequence[float] | FloatArray] = (),
+    points: Sequence[Sequence[float] | FloatArray] | FloatArray = (),
     text: str = "",
     action: int = ADD,
 ) -> Any:
@@ -195,7 +203,7 @@ def _marker(
         color=types["std_msgs/msg/ColorRGBA"](r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
         lifetime=types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),  # until replaced at the next step
         frame_locked=False,
-        points=[_point(ts, p) for p in points],
+        points=_points(ts, points),
         colors=[],
         texture_resource="",
         texture=types["sensor_msgs/msg/CompressedImage"](header=_header(ts, "", 0), format="",
@@ -235,7 +243,7 @@ def scene_markers(ts: Typestore, gt: GroundTruthSeries, row: int, *, target_size
         rays += [pos, np.array([hit[0], hit[1], GROUND_Z_M])]
         polygon = footprint(pos, rotation, gt.focal_px, gt.width, gt.height)
         if polygon.size:
-            ground = [(x, y, GROUND_Z_M + FOOTPRINT_LIFT_M) for x, y in polygon]
+            ground = np.column_stack([polygon, np.full(len(polygon), GROUND_Z_M + FOOTPRINT_LIFT_M)])
             markers.append(_marker(ts, stamp_ns, "footprints", col, LINE_STRIP, rgba=colour,
                                    scale=(LINE_WIDTH_M, 0.0, 0.0), points=ground))
         else:  # this camera sees no ground now: remove its footprint of an earlier step
