@@ -102,3 +102,26 @@ def test_vectorised_ground_hits_are_the_single_ray_ones_exactly() -> None:
         directions[1, 2] = 0.0  # horizontal
         single = np.array([ground_hit(position, d) for d in directions])
         np.testing.assert_array_equal(ground_hits(position, directions), single)
+
+
+def test_the_cdr_encoders_give_the_standard_serialisation_byte_for_byte(typestore: Any) -> None:
+    """The bag and the live view write the scene with flycam_agent.ros.cdr; rosbags' serialiser of the standard
+    definitions is the reference."""
+    from flycam_agent.ros import cdr
+    from flycam_tools.scene3d import WORLD_FRAME, scene_marker_fields
+
+    cases = [(border_case_ground_truth(), 0.5)] + [(random_run(seed, n_steps=4, n_agents=3 + seed)[0], 0.7)
+                                                   for seed in range(5)]
+    for gt, size in cases:
+        for row in range(gt.n_steps):
+            stamp = round(float(gt.time[row]) * 1e9)
+            fast = cdr.encode_marker_array(stamp, WORLD_FRAME, scene_marker_fields(gt, row, target_size=size))
+            reference = bytes(typestore.serialize_cdr(scene_markers(typestore, gt, row, target_size=size), MARKER_TYPE))
+            assert fast == reference, (row, len(fast), len(reference))
+    rng = np.random.default_rng(3)
+    fields = [cdr.TransformFields(int(rng.integers(0, 10**12)), f"fc{i}/odom", f"fc{i}/base_link",
+                                  tuple(rng.normal(size=3)), tuple(rng.normal(size=4))) for i in range(5)]
+    objects = [transform(typestore, f.frame_id, f.child_frame_id, f.stamp_ns, f.translation, f.rotation)
+               for f in fields]
+    assert cdr.encode_tf_message(fields) == bytes(typestore.serialize_cdr(tf_message(typestore, objects), TF_TYPE))
+    assert cdr.encode_tf_message([]) == bytes(typestore.serialize_cdr(tf_message(typestore, []), TF_TYPE))

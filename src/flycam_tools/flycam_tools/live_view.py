@@ -290,9 +290,9 @@ class LiveServer:
         channel.log(bytes(data), log_time=stamp_ns)
 
     def log_scene(self, message: SceneMessage, stamp_ns: int) -> None:
-        """Send a scene message (a rosbags object), serialised as the bag's writer serialises it."""
+        """Send a scene message (its CDR, as the recorder writes it into the bag)."""
         if message.topic in self.latched or self.wants(message.topic):
-            self.log(message.topic, bytes(self.typestore.serialize_cdr(message.msg, message.msgtype)), stamp_ns)
+            self.log(message.topic, message.data, stamp_ns)
 
     def log_view_ratio(self, record: Mapping[str, Any], stamp_ns: int) -> None:
         """Send one step's /flycam/view_ratio record."""

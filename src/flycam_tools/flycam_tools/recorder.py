@@ -276,7 +276,7 @@ class RecorderNode(Node):
             return None
 
     def _write_scene_message(self, message: SceneMessage, stamp: int) -> None:
-        self.writer.write(message.topic, message.msg, timestamp_ns=stamp)
+        self.writer.write_raw(message.topic, message.msgtype, message.data, timestamp_ns=stamp)
         self.scene_written += 1
 
     def _progress(self, truth: GroundTruthSeries | None) -> None:

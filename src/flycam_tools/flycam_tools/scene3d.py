@@ -72,11 +72,13 @@ __all__ = [
     "drone_colour",
     "ground_truth_of_cdr",
     "odom_frame",
+    "scene_marker_fields",
     "scene_markers",
     "tf_message",
     "transform",
 ]
 
+IDENTITY: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
 TF_TYPE = GLOBAL_TOPIC_TYPES[TF_TOPIC]
 MARKER_TYPE = GLOBAL_TOPIC_TYPES[MARKERS_TOPIC]
 WORLD_STATE_TYPE = GLOBAL_TOPIC_TYPES[GROUND_TRUTH_TOPIC]
@@ -142,14 +144,6 @@ def _point(ts: Typestore, v: Sequence[float] | FloatArray) -> Any:
     return ts.types["geometry_msgs/msg/Point"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
-def _points(ts: Typestore, points: Sequence[Sequence[float] | FloatArray] | FloatArray) -> list[Any]:
-    """geometry_msgs/Point of each row (one conversion to Python floats for all: the scene's hot path)."""
-    if not len(points):
-        return []
-    point = ts.types["geometry_msgs/msg/Point"]
-    return [point(x=x, y=y, z=z) for x, y, z in np.asarray(points, dtype=np.float64).reshape(-1, 3).tolist()]
-
-
 def _quaternion(ts: Typestore, q: Sequence[float] | FloatArray) -> Any:
     return ts.types["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
 
@@ -176,55 +170,36 @@ def tf_message(ts: Typestore, transforms: Sequence[Any]) -> Any:
     return ts.types[TF_TYPE](transforms=list(transforms))
 
 
-def _marker(
-    ts: Typestore,
-    stamp_ns: int,
-    ns: str,
-    marker_id: int,
-    marker_type: int,
-    *,
-    rgba: tuple[float, float, float, float],
-    scale: Sequence[float] = (1.0, 1.0, 1.0),
-    position: Sequence[float] | FloatArray = (0.0, 0.0, 0.0),
-    orientation: Sequence[float] | FloatArray = (0.0, 0.0, 0.0, 1.0),
-    points: Sequence[Sequence[float] | FloatArray] | FloatArray = (),
-    text: str = "",
-    action: int = ADD,
-) -> Any:
-    types = ts.types
-    return types["visualization_msgs/msg/Marker"](
-        header=_header(ts, WORLD_FRAME, stamp_ns),
-        ns=ns,
-        id=marker_id,
-        type=marker_type,
-        action=action,
-        pose=types["geometry_msgs/msg/Pose"](position=_point(ts, position), orientation=_quaternion(ts, orientation)),
-        scale=_vector3(ts, scale),
-        color=types["std_msgs/msg/ColorRGBA"](r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
-        lifetime=types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),  # until replaced at the next step
-        frame_locked=False,
-        points=_points(ts, points),
-        colors=[],
-        texture_resource="",
-        texture=types["sensor_msgs/msg/CompressedImage"](header=_header(ts, "", 0), format="",
-                                                          data=np.zeros(0, dtype=np.uint8)),
-        uv_coordinates=[],
-        text=text,
-        mesh_resource="",
-        mesh_file=types["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, dtype=np.uint8)),
-        mesh_use_embedded_materials=False,
-    )
+def _xyz(v: Sequence[float] | FloatArray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def scene_markers(ts: Typestore, gt: GroundTruthSeries, row: int, *, target_size: float) -> Any:
-    """visualization_msgs/MarkerArray of row ``row`` of ``gt`` (world frame, stamped with its time).
+def _xyzw(q: Sequence[float] | FloatArray) -> tuple[float, float, float, float]:
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def _fields(ns: str, marker_id: int, marker_type: int, *, rgba: tuple[float, float, float, float],
+            scale: Sequence[float] = (1.0, 1.0, 1.0), position: Sequence[float] | FloatArray = (0.0, 0.0, 0.0),
+            orientation: Sequence[float] | FloatArray = (0.0, 0.0, 0.0, 1.0),
+            points: Sequence[Sequence[float]] = (), text: str = "", action: int = ADD) -> cdr.MarkerFields:
+    return cdr.MarkerFields(ns, marker_id, marker_type, action, _xyz(position), _xyzw(orientation), _xyz(scale),
+                            rgba, points, text)
+
+
+def _rows(points: Sequence[Sequence[float] | FloatArray] | FloatArray) -> list[list[float]]:
+    """(x, y, z) rows as Python floats, converted once (the scene's hot path)."""
+    return np.asarray(points, dtype=np.float64).reshape(-1, 3).tolist() if len(points) else []
+
+
+def scene_marker_fields(gt: GroundTruthSeries, row: int, *, target_size: float) -> list[cdr.MarkerFields]:
+    """The markers of row ``row`` of ``gt`` (world frame): what the scene shows, once, for both serialisations
+    (:func:`scene_markers` as rosbags objects, :func:`flycam_agent.ros.cdr.encode_marker_array` as CDR).
 
     Namespaces (ids = index of the drone in ``agent_ids``): ``target``, ``drones`` (bodies at the
     true poses), ``labels`` (``fc<i>``), ``view_rays`` (optical axis to the ground, one LINE_LIST),
     ``footprints`` (image border on the ground, one LINE_STRIP per camera), ``formation`` (the ring).
     """
-    stamp_ns = round(float(gt.time[row]) * NS_PER_S)
-    markers = [_marker(ts, stamp_ns, "target", 0, CUBE, rgba=TARGET_RGBA, scale=(target_size,) * 3,
+    markers = [_fields("target", 0, CUBE, rgba=TARGET_RGBA, scale=(target_size,) * 3,
                        position=gt.target_position[row])]
     positions = gt.drone_position[row]
     orientations = gt.drone_orientation[row] if gt.drone_orientation is not None else None
@@ -233,9 +208,8 @@ def scene_markers(ts: Typestore, gt: GroundTruthSeries, row: int, *, target_size
         pos = positions[col]
         colour = drone_colour(col)
         body_q = orientations[col] if orientations is not None else (0.0, 0.0, 0.0, 1.0)
-        markers.append(_marker(ts, stamp_ns, "drones", col, CUBE, rgba=colour, scale=BODY_SIZE_M, position=pos,
-                               orientation=body_q))
-        markers.append(_marker(ts, stamp_ns, "labels", col, TEXT_VIEW_FACING, rgba=(1.0, 1.0, 1.0, 1.0),
+        markers.append(_fields("drones", col, CUBE, rgba=colour, scale=BODY_SIZE_M, position=pos, orientation=body_q))
+        markers.append(_fields("labels", col, TEXT_VIEW_FACING, rgba=(1.0, 1.0, 1.0, 1.0),
                                scale=(0.0, 0.0, LABEL_HEIGHT_M), position=pos + np.array([0.0, 0.0, LABEL_ABOVE_M]),
                                text=f"fc{int(agent)}"))
         rotation = gt.camera_rotation[row, col]
@@ -244,17 +218,53 @@ def scene_markers(ts: Typestore, gt: GroundTruthSeries, row: int, *, target_size
         polygon = footprint(pos, rotation, gt.focal_px, gt.width, gt.height)
         if polygon.size:
             ground = np.column_stack([polygon, np.full(len(polygon), GROUND_Z_M + FOOTPRINT_LIFT_M)])
-            markers.append(_marker(ts, stamp_ns, "footprints", col, LINE_STRIP, rgba=colour,
-                                   scale=(LINE_WIDTH_M, 0.0, 0.0), points=ground))
+            markers.append(_fields("footprints", col, LINE_STRIP, rgba=colour, scale=(LINE_WIDTH_M, 0.0, 0.0),
+                                   points=_rows(ground)))
         else:  # this camera sees no ground now: remove its footprint of an earlier step
-            markers.append(_marker(ts, stamp_ns, "footprints", col, LINE_STRIP, rgba=colour, action=DELETE))
-    markers.append(_marker(ts, stamp_ns, "view_rays", 0, LINE_LIST, rgba=(1.0, 1.0, 0.4, 0.9),
-                           scale=(LINE_WIDTH_M / 2, 0.0, 0.0), points=rays))
+            markers.append(_fields("footprints", col, LINE_STRIP, rgba=colour, action=DELETE))
+    markers.append(_fields("view_rays", 0, LINE_LIST, rgba=(1.0, 1.0, 0.4, 0.9), scale=(LINE_WIDTH_M / 2, 0.0, 0.0),
+                           points=_rows(rays)))
     if gt.n_agents >= 2:
-        ring = [*positions, positions[0]]
-        markers.append(_marker(ts, stamp_ns, "formation", 0, LINE_STRIP, rgba=RING_RGBA,
-                               scale=(RING_WIDTH_M, 0.0, 0.0), points=ring))
-    return ts.types[MARKER_TYPE](markers=markers)
+        markers.append(_fields("formation", 0, LINE_STRIP, rgba=RING_RGBA, scale=(RING_WIDTH_M, 0.0, 0.0),
+                               points=_rows([*positions, positions[0]])))
+    return markers
+
+
+def _marker(ts: Typestore, stamp_ns: int, m: cdr.MarkerFields) -> Any:
+    types = ts.types
+    point = types["geometry_msgs/msg/Point"]
+    return types["visualization_msgs/msg/Marker"](
+        header=_header(ts, WORLD_FRAME, stamp_ns),
+        ns=m.ns,
+        id=m.id,
+        type=m.type,
+        action=m.action,
+        pose=types["geometry_msgs/msg/Pose"](position=_point(ts, m.position),
+                                             orientation=_quaternion(ts, m.orientation)),
+        scale=_vector3(ts, m.scale),
+        color=types["std_msgs/msg/ColorRGBA"](r=m.rgba[0], g=m.rgba[1], b=m.rgba[2], a=m.rgba[3]),
+        lifetime=types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),  # until replaced at the next step
+        frame_locked=False,
+        points=[point(x=x, y=y, z=z) for x, y, z in m.points],
+        colors=[],
+        texture_resource="",
+        texture=types["sensor_msgs/msg/CompressedImage"](header=_header(ts, "", 0), format="",
+                                                          data=np.zeros(0, dtype=np.uint8)),
+        uv_coordinates=[],
+        text=m.text,
+        mesh_resource="",
+        mesh_file=types["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, dtype=np.uint8)),
+        mesh_use_embedded_materials=False,
+    )
+
+
+def scene_markers(ts: Typestore, gt: GroundTruthSeries, row: int, *, target_size: float) -> Any:
+    """visualization_msgs/MarkerArray (rosbags object) of row ``row`` of ``gt``, stamped with its time: the
+    reference serialisation of :func:`scene_marker_fields` (the bag and the live view use the CDR encoder,
+    which a test holds to the same bytes)."""
+    stamp_ns = round(float(gt.time[row]) * NS_PER_S)
+    return ts.types[MARKER_TYPE](markers=[_marker(ts, stamp_ns, m)
+                                          for m in scene_marker_fields(gt, row, target_size=target_size)])
 
 
 def ground_truth_of_cdr(typestore: Typestore, data: bytes | memoryview) -> GroundTruthSeries:
@@ -268,11 +278,11 @@ def ground_truth_of_cdr(typestore: Typestore, data: bytes | memoryview) -> Groun
 
 @dataclass(frozen=True)
 class SceneMessage:
-    """One message of the 3D scene: its topic, type name (``pkg/msg/Name``) and rosbags message object."""
+    """One message of the 3D scene: its topic, type name (``pkg/msg/Name``) and CDR bytes."""
 
     topic: str
     msgtype: str
-    msg: Any
+    data: bytes
 
 
 class SceneBuilder:
@@ -300,47 +310,46 @@ class SceneBuilder:
         """The one-step ground truth of a /flycam/ground_truth message's CDR. Raises ValueError when unusable."""
         return ground_truth_of_cdr(self.typestore, data)
 
-    def mounting_transform(self, data: bytes | memoryview, stamp_ns: int) -> Any:
-        """base_link -> camera_optical of a camera/mounting message's CDR (its frames are those of the contract)."""
-        mounting = cdr.decode_transform(data)
-        return transform(self.typestore, mounting.frame_id, mounting.child_frame_id, stamp_ns,
-                         mounting.translation, mounting.rotation)
+    @staticmethod
+    def mounting_transform(data: bytes | memoryview, stamp_ns: int) -> cdr.TransformFields:
+        """base_link -> camera_optical of a camera/mounting message's CDR, restamped (its frames are the contract's)."""
+        return cdr.decode_transform(data)._replace(stamp_ns=stamp_ns)
 
     def latched_mounting(self, data: bytes | memoryview, stamp_ns: int) -> SceneMessage:
         """A rigid camera's latched mounting as a /tf_static message."""
-        return self._static(tf_message(self.typestore, [self.mounting_transform(data, stamp_ns)]))
+        return self._static(cdr.encode_tf_message([self.mounting_transform(data, stamp_ns)]))
 
     def step(self, bucket: Mapping[str, bytes], stamp_ns: int, truth: GroundTruthSeries | None) -> list[SceneMessage]:
         """The scene of one step: /tf_static (once, from the first ground truth with odometry origins), /tf
         (odom -> base_link per drone from its odometry, base_link -> camera_optical of a stabilised mount,
         world -> target) and /flycam/markers, from the step's messages that are in ``bucket``."""
-        ts = self.typestore
         out: list[SceneMessage] = []
         if not self.origins_built and truth is not None and truth.odom_origin is not None:
-            static = [transform(ts, WORLD_FRAME, odom_frame(int(i)), stamp_ns, origin)
+            static = [cdr.TransformFields(stamp_ns, WORLD_FRAME, odom_frame(int(i)), _xyz(origin), IDENTITY)
                       for i, origin in zip(truth.agent_ids, truth.odom_origin, strict=True)]
-            out.append(self._static(tf_message(ts, static)))
+            out.append(self._static(cdr.encode_tf_message(static)))
             self.origins_built = True
-        transforms = []
+        transforms: list[cdr.TransformFields] = []
         for i in self.agent_ids:
             odom_data = bucket.get(drone_topic(i, ODOM))
             if odom_data is not None:
                 odom = cdr.decode_odometry(odom_data)
-                transforms.append(transform(ts, odom_frame(i), base_frame(i), stamp_ns, odom.position,
-                                            odom.orientation))
+                transforms.append(cdr.TransformFields(stamp_ns, odom_frame(i), base_frame(i), odom.position,
+                                                      odom.orientation))
             mounting = bucket.get(drone_topic(i, MOUNTING)) if self.stabilised else None
             if mounting is not None:
                 transforms.append(self.mounting_transform(mounting, stamp_ns))
         if truth is not None:
-            transforms.append(transform(ts, WORLD_FRAME, TARGET_FRAME, stamp_ns, truth.target_position[0]))
+            transforms.append(cdr.TransformFields(stamp_ns, WORLD_FRAME, TARGET_FRAME, _xyz(truth.target_position[0]),
+                                                  IDENTITY))
         if transforms:
-            out.append(SceneMessage(TF_TOPIC, TF_TYPE, tf_message(ts, transforms)))
+            out.append(SceneMessage(TF_TOPIC, TF_TYPE, cdr.encode_tf_message(transforms)))
         if truth is not None:
-            out.append(SceneMessage(MARKERS_TOPIC, MARKER_TYPE,
-                                    scene_markers(ts, truth, 0, target_size=self.target_size)))
+            out.append(SceneMessage(MARKERS_TOPIC, MARKER_TYPE, cdr.encode_marker_array(
+                stamp_ns, WORLD_FRAME, scene_marker_fields(truth, 0, target_size=self.target_size))))
         return out
 
-    def _static(self, msg: Any) -> SceneMessage:
-        message = SceneMessage(TF_STATIC_TOPIC, TF_TYPE, msg)
+    def _static(self, data: bytes) -> SceneMessage:
+        message = SceneMessage(TF_STATIC_TOPIC, TF_TYPE, data)
         self.static.append(message)
         return message

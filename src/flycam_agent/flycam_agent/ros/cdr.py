@@ -46,6 +46,7 @@ __all__ = [
     "decode_goal",
     "decode_image",
     "decode_neighbours",
+    "MarkerFields",
     "decode_odometry",
     "decode_share",
     "decode_step_ack",
@@ -59,6 +60,8 @@ __all__ = [
     "encode_odometry",
     "encode_share",
     "encode_step_ack",
+    "encode_marker_array",
+    "encode_tf_message",
     "encode_transform",
     "encode_world_state",
     "stamp_ns",
@@ -82,6 +85,9 @@ _IDS_STEP_KIND = struct.Struct("<IIB")  # agent_id, step, kind / status
 _DETECTION_UV = struct.Struct("<2d")
 _GOAL_BODY = struct.Struct("<9dB")  # position, heading, feed-forward velocity, branch
 _FOCAL_SIZE = struct.Struct("<d")
+_MARKER_KIND = struct.Struct("<3i")  # id, type, action
+_MARKER_POSE_SCALE = struct.Struct("<10d")  # position, orientation, scale
+_MARKER_COLOUR_LIFETIME = struct.Struct("<4fiIB")  # color, lifetime (sec, nanosec), frame_locked
 _ZERO_COVARIANCE = (0.0,) * 36
 _ZEROS = bytes(8)
 _MAX_SIGNED = 2**31
@@ -481,6 +487,58 @@ def encode_transform(stamp: int, frame_id: str, child_frame_id: str, translation
     w.header(stamp, frame_id)
     w.string(child_frame_id)
     w.pack(_D7, 8, *translation, *rotation)
+    return w.done()
+
+
+def encode_tf_message(transforms: Sequence[TransformFields]) -> bytes:
+    """``tf2_msgs/TFMessage`` of ``transforms`` (each stamped and named in its own TransformFields)."""
+    w = _Writer()
+    w.u32(len(transforms))
+    for t in transforms:
+        w.header(t.stamp_ns, t.frame_id)
+        w.string(t.child_frame_id)
+        w.pack(_D7, 8, *t.translation, *t.rotation)
+    return w.done()
+
+
+class MarkerFields(NamedTuple):
+    """One ``visualization_msgs/Marker`` as the 3D scene uses it (no per-point colours, texture, UVs or mesh;
+    lifetime 0 = until replaced, not frame-locked): ``points`` are (x, y, z) rows [m], ``rgba`` in [0, 1]."""
+
+    ns: str
+    id: int
+    type: int
+    action: int
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+    scale: tuple[float, float, float]
+    rgba: tuple[float, float, float, float]
+    points: Sequence[Sequence[float]] = ()
+    text: str = ""
+
+
+def encode_marker_array(stamp: int, frame_id: str, markers: Sequence[MarkerFields]) -> bytes:
+    """``visualization_msgs/MarkerArray`` of ``markers``, every header ``frame_id`` at ``stamp`` [ns]."""
+    w = _Writer()
+    w.u32(len(markers))
+    for m in markers:
+        w.header(stamp, frame_id)
+        w.string(m.ns)
+        w.pack(_MARKER_KIND, 4, m.id, m.type, m.action)
+        w.pack(_MARKER_POSE_SCALE, 8, *m.position, *m.orientation, *m.scale)
+        w.pack(_MARKER_COLOUR_LIFETIME, 4, *m.rgba, 0, 0, 0)  # lifetime 0 s 0 ns, frame_locked false
+        w.vectors(m.points, 3)
+        w.u32(0)  # colors
+        w.string("")  # texture_resource
+        w.header(0, "")  # texture: sensor_msgs/CompressedImage, empty
+        w.string("")
+        w.u32(0)
+        w.u32(0)  # uv_coordinates
+        w.string(m.text)
+        w.string("")  # mesh_resource
+        w.string("")  # mesh_file: filename, data
+        w.u32(0)
+        w.pack(_BYTE, 1, 0)  # mesh_use_embedded_materials
     return w.done()
 
 
