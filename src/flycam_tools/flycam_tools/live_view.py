@@ -355,6 +355,7 @@ class LiveView:
         self.log = log
         self.steps_sent = 0
         self.rejected = 0
+        self.cpu_start: float | None = None  # CPU time of the process [s] at the first step (SDK threads included)
 
     def on_message(self, topic: str, data: bytes) -> None:
         """One message of the run (its CDR), on one of :func:`input_topics`."""
@@ -373,20 +374,23 @@ class LiveView:
             self._send(step)
 
     def _send(self, step: LiveStep) -> None:
+        if self.cpu_start is None:
+            self.cpu_start = time.process_time()
         stamp = step.step * self.period_ns
         self.server.resend_latched()
         self.server.clock(stamp)
         truth = None
-        wants_scene = any(self.server.wants(name) for name, _ in SCENE_TOPICS[1:])
+        wants_tf, wants_markers = self.server.wants(SCENE_TOPICS[1][0]), self.server.wants(SCENE_TOPICS[2][0])
+        wants_scene = wants_tf or wants_markers or not self.builder.origins_built
         gt = step.messages.get(GROUND_TRUTH_TOPIC)
-        if gt is not None and (wants_scene or self.server.wants(VIEW_RATIO_TOPIC) or not self.builder.origins_built):
+        if gt is not None and (wants_scene or self.server.wants(VIEW_RATIO_TOPIC)):
             try:
                 truth = self.builder.truth(gt)
             except ValueError as err:
                 self.rejected += 1
                 self.log(f"step {step.step}: ground truth unusable: {err}")
-        if wants_scene or not self.builder.origins_built:
-            for message in self.builder.step(step.messages, stamp, truth):
+        if wants_scene:
+            for message in self.builder.step(step.messages, stamp, truth, tf=wants_tf, markers=wants_markers):
                 self.server.log_scene(message, stamp)
         for topic, data in step.messages.items():
             if self.server.wants(topic):
@@ -400,10 +404,13 @@ class LiveView:
         self.steps_sent += 1
 
     def summary(self) -> str:
-        """One line: steps sent, skipped, partial, rejected."""
+        """One line: steps sent, skipped, partial, rejected, and this process's CPU time per step served."""
         a = self.assembler
+        cpu = time.process_time() - self.cpu_start if self.cpu_start is not None else 0.0
+        per_step = f"{1e3 * cpu / self.steps_sent:.2f} ms" if self.steps_sent else "n/a"
         return (f"{self.steps_sent} steps served, {a.dropped} skipped (behind), {a.partial} with messages missing, "
-                f"{self.rejected} messages rejected")
+                f"{self.rejected} messages rejected; CPU from the first step on {cpu:.2f} s ({per_step} per step "
+                f"served)")
 
     def close(self) -> None:
         """Stop serving."""

@@ -319,10 +319,12 @@ class SceneBuilder:
         """A rigid camera's latched mounting as a /tf_static message."""
         return self._static(cdr.encode_tf_message([self.mounting_transform(data, stamp_ns)]))
 
-    def step(self, bucket: Mapping[str, bytes], stamp_ns: int, truth: GroundTruthSeries | None) -> list[SceneMessage]:
+    def step(self, bucket: Mapping[str, bytes], stamp_ns: int, truth: GroundTruthSeries | None, *,
+             tf: bool = True, markers: bool = True) -> list[SceneMessage]:
         """The scene of one step: /tf_static (once, from the first ground truth with odometry origins), /tf
         (odom -> base_link per drone from its odometry, base_link -> camera_optical of a stabilised mount,
-        world -> target) and /flycam/markers, from the step's messages that are in ``bucket``."""
+        world -> target) and /flycam/markers, from the step's messages that are in ``bucket``.
+        ``tf=False`` / ``markers=False`` leave that part out (a live view nobody watches it in)."""
         out: list[SceneMessage] = []
         if not self.origins_built and truth is not None and truth.odom_origin is not None:
             static = [cdr.TransformFields(stamp_ns, WORLD_FRAME, odom_frame(int(i)), _xyz(origin), IDENTITY)
@@ -330,7 +332,7 @@ class SceneBuilder:
             out.append(self._static(cdr.encode_tf_message(static)))
             self.origins_built = True
         transforms: list[cdr.TransformFields] = []
-        for i in self.agent_ids:
+        for i in self.agent_ids if tf else ():
             odom_data = bucket.get(drone_topic(i, ODOM))
             if odom_data is not None:
                 odom = cdr.decode_odometry(odom_data)
@@ -339,12 +341,12 @@ class SceneBuilder:
             mounting = bucket.get(drone_topic(i, MOUNTING)) if self.stabilised else None
             if mounting is not None:
                 transforms.append(self.mounting_transform(mounting, stamp_ns))
-        if truth is not None:
+        if tf and truth is not None:
             transforms.append(cdr.TransformFields(stamp_ns, WORLD_FRAME, TARGET_FRAME, _xyz(truth.target_position[0]),
                                                   IDENTITY))
         if transforms:
             out.append(SceneMessage(TF_TOPIC, TF_TYPE, cdr.encode_tf_message(transforms)))
-        if truth is not None:
+        if markers and truth is not None:
             out.append(SceneMessage(MARKERS_TOPIC, MARKER_TYPE, cdr.encode_marker_array(
                 stamp_ns, WORLD_FRAME, scene_marker_fields(truth, 0, target_size=self.target_size))))
         return out
