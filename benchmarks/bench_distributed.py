@@ -11,6 +11,7 @@ line. While the run steps it also reads the CPU time of every process of the run
     python benchmarks/bench_distributed.py --n 12 --workers 0 1 2 3 --repeats 2
     python benchmarks/bench_distributed.py --startup 10          # N = 12, steps=5, 10 start-ups: p95
     python benchmarks/bench_distributed.py --reference           # and the reference loop after every run
+    python benchmarks/bench_distributed.py --transport udp shm   # the project's transport against shared memory
 
 ``--reference`` runs the single-process reference loop (:func:`flycam_tools.reference.run_reference`,
 the same scenario: LT, rendered, N drones, the same steps) right after every distributed run, in a
@@ -19,7 +20,11 @@ steps/s and the ratio of the best distributed run to the best reference run.
 
 Render workers are chosen through ``FLYCAM_RENDER_WORKERS`` (read by the world node when its
 ``render_workers`` parameter is left at -1); ``--workers default`` leaves the machine default.
-The machine is shared: repeat the runs and read the best and the median. Each run's directory
+``--transport``: ``udp`` is the project's Fast DDS profile (launch_scripts/fastdds_profile.xml: user data
+over UDPv4 on 127.0.0.1); ``shm`` is the same profile without its unicast locator, so that Fast DDS sends
+local data through shared memory (the transport before issue 20), given to the run through
+``FLYCAM_FASTDDS_PROFILE``. The runs of the transports alternate, so that both see the same load. The
+machine is shared: repeat the runs and read the best and the median. Each run's directory
 (bag included, ~70 MB at N = 12) is deleted after it is read unless ``--keep``.
 """
 
@@ -38,6 +43,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
@@ -45,6 +51,9 @@ __all__ = ["RunResult", "main", "run_once"]
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RUN_FORMATION = ROOT / "launch_scripts" / "run_formation.sh"
+FASTDDS_PROFILE = ROOT / "launch_scripts" / "fastdds_profile.xml"
+FASTDDS_NS = "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"
+TRANSPORTS = ("udp", "shm")
 DEFAULT_CAMERAS = (6, 12)
 DEFAULT_STEPS = 200
 DEFAULT_REPEATS = 3
@@ -102,6 +111,7 @@ class RunResult:
     steps: int
     workers: str
     ok: bool
+    transport: str = "udp"
     ready_s: float = math.nan
     wall_s: float = math.nan
     steps_per_s: float = math.nan
@@ -214,10 +224,28 @@ def _follow(
     return started, ended, roles
 
 
-def run_once(n: int, steps: int, workers: str, out: pathlib.Path, *, extra: Sequence[str] = ()) -> RunResult:
-    """One rendered lockstep LT run with recording; ``workers`` is a count or "default"."""
-    result = RunResult(n=n, steps=steps, workers=workers, ok=False)
+def shm_profile(path: pathlib.Path) -> pathlib.Path:
+    """Write the project's Fast DDS profile without its ``defaultUnicastLocatorList`` to ``path``: local user data
+    then goes through shared memory, the transport before issue 20. Returns ``path``."""
+    ET.register_namespace("", FASTDDS_NS)
+    tree = ET.parse(FASTDDS_PROFILE)
+    for rtps in tree.getroot().iter(f"{{{FASTDDS_NS}}}rtps"):
+        for locators in rtps.findall(f"{{{FASTDDS_NS}}}defaultUnicastLocatorList"):
+            rtps.remove(locators)
+    tree.write(path, encoding="UTF-8", xml_declaration=True)
+    return path
+
+
+def run_once(n: int, steps: int, workers: str, out: pathlib.Path, *, extra: Sequence[str] = (),
+             transport: str = "udp") -> RunResult:
+    """One rendered lockstep LT run with recording; ``workers`` is a count or "default", ``transport`` one of
+    :data:`TRANSPORTS` (``shm``: the profile of :func:`shm_profile`, written into ``out``'s parent)."""
+    result = RunResult(n=n, steps=steps, workers=workers, ok=False, transport=transport)
     env = dict(os.environ)
+    if transport == "shm":
+        env["FLYCAM_FASTDDS_PROFILE"] = str(shm_profile(out.parent / "fastdds_profile_shm.xml"))
+    else:
+        env.pop("FLYCAM_FASTDDS_PROFILE", None)
     if workers == "default":
         env.pop("FLYCAM_RENDER_WORKERS", None)
     else:
@@ -296,16 +324,17 @@ def _percentile(values: Sequence[float], q: float) -> float:
 
 
 def _report(results: Sequence[RunResult]) -> None:
-    groups: dict[tuple[int, str], list[RunResult]] = {}
+    groups: dict[tuple[int, str, str], list[RunResult]] = {}
     for r in results:
-        groups.setdefault((r.n, r.workers), []).append(r)
+        groups.setdefault((r.n, r.workers, r.transport), []).append(r)
     loads = [r.load_average for r in results]
     print(f"\nload average (1 min) at the runs' starts: {min(loads):.1f} .. {max(loads):.1f} on {os.cpu_count()} cores")
-    print("N   workers  runs  steps/s (best / median)         real time x (best / median)   ready s (median)")
-    for (n, workers), runs in sorted(groups.items()):
+    print("N   workers  transport  runs  steps/s (best / median)         real time x (best / median)   "
+          "ready s (median)")
+    for (n, workers, transport), runs in sorted(groups.items()):
         ok = [r for r in runs if r.ok]
         target = TARGETS.get(n)
-        print(f"{n:<3} {workers:<8} {len(ok)}/{len(runs):<3} {_fmt([r.steps_per_s for r in ok]):<31} "
+        print(f"{n:<3} {workers:<8} {transport:<10} {len(ok)}/{len(runs):<3} {_fmt([r.steps_per_s for r in ok]):<31} "
               f"{_fmt([r.real_time_factor for r in ok], 2):<29} "
               f"{statistics.median([r.ready_s for r in ok]) if ok else math.nan:.2f}"
               + (f"   (target {target:.0f} steps/s)" if target else ""))
@@ -338,6 +367,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=DEFAULT_REPEATS, help="runs per configuration")
     parser.add_argument("--workers", nargs="+", default=["default"],
                         help="render worker counts to compare (integers >= 0, or 'default')")
+    parser.add_argument("--transport", nargs="+", choices=TRANSPORTS, default=["udp"],
+                        help="Fast DDS transports to compare: udp (the project's profile) or shm (shared memory)")
     parser.add_argument("--startup", type=int, default=0, metavar="COUNT",
                         help=f"instead: COUNT start-ups of N={STARTUP_CAMERAS} with steps={STARTUP_STEPS}; p95")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="directory for the runs (default: a temp dir)")
@@ -358,15 +389,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     base = args.out or pathlib.Path(tempfile.mkdtemp(prefix="flycam_bench_"))
     base.mkdir(parents=True, exist_ok=True)
-    plan: list[tuple[int, int, str]]
+    plan: list[tuple[int, int, str, str]]
     if args.startup:
-        plan = [(STARTUP_CAMERAS, STARTUP_STEPS, workers) for workers in args.workers for _ in range(args.startup)]
+        plan = [(STARTUP_CAMERAS, STARTUP_STEPS, workers, transport) for workers in args.workers
+                for _ in range(args.startup) for transport in args.transport]
     else:
-        plan = [(n, args.steps, workers) for _ in range(args.repeats) for n in args.n for workers in args.workers]
+        plan = [(n, args.steps, workers, transport) for _ in range(args.repeats) for n in args.n
+                for workers in args.workers for transport in args.transport]
     results: list[RunResult] = []
-    for index, (n, steps, workers) in enumerate(plan):
-        out = base / f"run{index:03d}_n{n}_w{workers}"
-        result = run_once(n, steps, workers, out)
+    for index, (n, steps, workers, transport) in enumerate(plan):
+        out = base / f"run{index:03d}_n{n}_w{workers}_{transport}"
+        result = run_once(n, steps, workers, out, transport=transport)
         if args.reference and not args.startup:
             result.reference_steps_per_s = reference_rate(n, steps)
         results.append(result)
@@ -377,17 +410,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             status += f" [stop failed: {result.error}]"
         if not math.isnan(result.reference_steps_per_s):
             status += f"; reference loop {result.reference_steps_per_s:.1f} steps/s"
-        print(f"[{index + 1}/{len(plan)}] N={n} workers={workers} ({result.render_workers}): {status}", flush=True)
+        print(f"[{index + 1}/{len(plan)}] N={n} workers={workers} ({result.render_workers}) {transport}: {status}",
+              flush=True)
         if not args.keep:
             shutil.rmtree(out, ignore_errors=True)
-    if args.startup:
-        ready = [r.ready_s for r in results if not math.isnan(r.ready_s)]
-        launch = [r.launch_to_ready_s for r in results if not math.isnan(r.launch_to_ready_s)]
+    for transport in args.transport if args.startup else ():
+        mine = [r for r in results if r.transport == transport]
+        ready = [r.ready_s for r in mine if not math.isnan(r.ready_s)]
+        launch = [r.launch_to_ready_s for r in mine if not math.isnan(r.launch_to_ready_s)]
         for label, values in (("world up -> all matched (world log)", ready), ("launch -> all matched", launch)):
-            print(f"\nstart-up, {label}, N={STARTUP_CAMERAS}, {len(values)} runs: median "
+            print(f"\nstart-up ({transport}), {label}, N={STARTUP_CAMERAS}, {len(values)} runs: median "
                   f"{statistics.median(values) if values else math.nan:.2f} s, p95 {_percentile(values, P95):.2f} s, "
                   f"max {max(values) if values else math.nan:.2f} s; all: {', '.join(f'{v:.2f}' for v in values)}")
-    else:
+    if not args.startup:
         _report(results)
     if args.json is not None:
         args.json.write_text(json.dumps([asdict(r) for r in results], indent=2))

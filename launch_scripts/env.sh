@@ -23,8 +23,10 @@ case ":${AMENT_PREFIX_PATH:-}:" in *":$_flycam_install:"*) ;; *) export AMENT_PR
 # Never let DDS discovery leave this machine.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export RMW_IMPLEMENTATION=rmw_fastrtps_cpp
-# Fast DDS participant profile: more initial announcements (fewer slow discoveries).
-export FASTRTPS_DEFAULT_PROFILES_FILE="$_flycam_root/launch_scripts/fastdds_profile.xml"
+# Fast DDS participant profile: user data over UDPv4 on 127.0.0.1 only, no shared memory (a process
+# restarted after a SIGKILL is fed again), more initial announcements (fewer slow discoveries).
+# FLYCAM_FASTDDS_PROFILE replaces it (benchmarks/bench_distributed.py --transport shm measures the old one).
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FLYCAM_FASTDDS_PROFILE:-$_flycam_root/launch_scripts/fastdds_profile.xml}"
 export PYTHONUNBUFFERED=1
 
 if [ -z "${ROS_DOMAIN_ID:-}" ]; then
