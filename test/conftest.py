@@ -12,6 +12,7 @@ import pathlib
 from collections.abc import Iterator
 
 import pytest
+from integration.load import HOG_ENV, CpuHog, slowdown
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -57,3 +58,16 @@ def fresh_ros_env(ros_env: dict[str, str]) -> Iterator[dict[str, str]]:
             handle.close()  # releases the lock
         return
     pytest.fail(f"no free ROS_DOMAIN_ID in 0..{MAX_DOMAIN_ID}")
+
+
+@pytest.fixture
+def machine(request: pytest.FixtureRequest) -> Iterator[float]:
+    """The machine a test runs on, chosen with ``@pytest.mark.parametrize("machine", [...], indirect=True)``:
+    ``"idle"`` (as it is) or ``"hog"`` (a :class:`CpuHog`: one busy loop per core for the test's duration, none
+    when one is already running). Yields the measured slowdown (:func:`slowdown`, >= 1) to scale wall-clock
+    limits with."""
+    if getattr(request, "param", "idle") == "hog" and HOG_ENV not in os.environ:
+        with CpuHog():
+            yield slowdown()
+    else:
+        yield slowdown()

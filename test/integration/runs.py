@@ -8,6 +8,8 @@ import signal
 import struct
 import subprocess
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import IO
 
 import numpy as np
 
@@ -18,6 +20,36 @@ RUN_FORMATION = REPO_ROOT / "launch_scripts" / "run_formation.sh"
 
 
 STOP_GRACE_S = 30.0  # the launch script's own stop path: SIGTERM, 15 s grace, SIGKILL
+PROCESS_STOP_S = 10.0  # [s] a process started by start_process gets after SIGINT, then SIGKILL
+
+
+@dataclass
+class Process:
+    """One process a test started by hand (without a launch script), with its log file."""
+
+    name: str
+    popen: subprocess.Popen[bytes]
+    log: IO[bytes]
+
+
+def start_process(name: str, command: list[str], logs: pathlib.Path, env: dict[str, str]) -> Process:
+    """Start ``command`` with its output in ``logs/NAME.log``."""
+    log = (logs / f"{name}.log").open("wb")
+    return Process(name, subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env), log)
+
+
+def stop_processes(processes: list[Process]) -> None:
+    """SIGINT every process still running (by its PID), then wait; SIGKILL what does not stop."""
+    for proc in processes:
+        if proc.popen.poll() is None:
+            proc.popen.send_signal(signal.SIGINT)
+    for proc in processes:
+        try:
+            proc.popen.wait(timeout=PROCESS_STOP_S)
+        except subprocess.TimeoutExpired:
+            proc.popen.kill()
+            proc.popen.wait()
+        proc.log.close()
 
 
 def run_formation(out: pathlib.Path, args: Sequence[str], *, timeout_s: float = 300.0,

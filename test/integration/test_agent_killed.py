@@ -1,7 +1,10 @@
 """A flying camera killed mid-run (SIGKILL): the world waits at most step_timeout once, then flies
 without it (that drone keeps its last goal); its neighbours go on with the neighbour they still
 hear; the recorder records without it; the run ends normally and the judge reports the ratio.
-The agent, restarted with run_agent.sh, rejoins: its goals are back in the bag.
+The agent, restarted with run_agent.sh, rejoins: its goals are back in the bag, in every run (user data goes
+over UDP on loopback, launch_scripts/fastdds_profile.xml; on Fast DDS shared memory a restarted process could
+be matched and never fed). One run is on an idle machine, one under a CPU hog (one busy loop per core);
+the wall-clock limits scale with the measured slowdown. benchmarks/loop_agent_killed.py runs it many times.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import pytest
 
 from flycam_tools.bag import iter_messages
 
+from .load import scaled
 from .runs import REPO_ROOT, RUN_FORMATION
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -51,17 +55,9 @@ def _wait_for(predicate: object, timeout_s: float, what: str) -> None:
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def _shm_stale_after_kill(log: str) -> bool:
-    """The known Fast DDS symptom: ready (every publisher matched in the graph), never joined, and every
-    rejection a neighbour's share "from the future" while no sensor message of any step has come."""
-    rejections = [line for line in log.splitlines() if "rejected" in line]
-    return ("all inputs matched: ready" in log and "joined the run" not in log and bool(rejections)
-            and all("(newest sensor step 0)" in line for line in rejections))
-
-
-@pytest.mark.parametrize("world", ["pybullet", "kinematic"])
+@pytest.mark.parametrize(("world", "machine"), [("pybullet", "idle"), ("kinematic", "hog")], indirect=["machine"])
 def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, fresh_ros_env: dict[str, str],
-                                               world: str) -> None:
+                                               world: str, machine: float) -> None:
     ros_env = fresh_ros_env
     out = tmp_path / "run"
     script = subprocess.Popen(
@@ -72,17 +68,18 @@ def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, fresh_ros
     restarted: subprocess.Popen[str] | None = None
     try:
         bag_grown = lambda: any(p.stat().st_size > 150_000 for p in (out / "bag").glob("*.mcap"))  # noqa: E731
-        _wait_for(lambda: (out / "bag").is_dir() and bag_grown(), 120, "the run to get going")
+        _wait_for(lambda: (out / "bag").is_dir() and bag_grown(), scaled(120, machine), "the run to get going")
         victims = _pids_of("flycam_agent.ros.node", f"__ns:=/fc{VICTIM}", str(out))
         assert len(victims) == 1, victims
         os.kill(victims[0], signal.SIGKILL)
         world_log = out / "logs" / "world.log"
-        _wait_for(lambda: f"no goal from drones [{VICTIM}]" in world_log.read_text(), 60, "the world's timeout")
+        _wait_for(lambda: f"no goal from drones [{VICTIM}]" in world_log.read_text(), scaled(60, machine),
+                  "the world's timeout")
         restarted = subprocess.Popen(
             ["bash", str(REPO_ROOT / "launch_scripts" / "run_agent.sh"), "--id", str(VICTIM),
              "--scenario", str(out / "scenario.yaml"), "--log", str(tmp_path / "restarted.log")],
             env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        stdout, stderr = script.communicate(timeout=TIMEOUT_S)
+        stdout, stderr = script.communicate(timeout=scaled(TIMEOUT_S, machine))
         assert script.returncode == 0, stdout + stderr
     finally:
         for proc in (script, restarted):
@@ -109,13 +106,11 @@ def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, fresh_ros
     gap = sorted(steps_seen - goals[VICTIM])
     assert gap, "the victim never went silent"
     restarted_log = (tmp_path / "restarted.log").read_text()
-    if max(goals[VICTIM]) <= gap[-1] and _shm_stale_after_kill(restarted_log):
-        pytest.xfail("Fast DDS shared memory after a SIGKILL: the restarted agent matched every publisher but "
-                     "received none of its sensor messages (eProsima/Fast-DDS#5053, #2811; docs/RELIABILITY.md)")
-    assert max(goals[VICTIM]) > gap[-1], "the restarted agent did not rejoin"
-    assert "joined the run at step" in (tmp_path / "restarted.log").read_text()
+    assert max(goals[VICTIM]) > gap[-1], f"the restarted agent did not rejoin:\n{restarted_log[-3000:]}"
+    assert "joined the run at step" in restarted_log
     summary = json.loads((out / "summary.json").read_text())
-    print(f"killed fc{VICTIM}: silent for {len(gap)} steps ({gap[0]}..{gap[-1]}), rejoined at step "
+    print(f"{world}, slowdown {machine:.2f}: killed fc{VICTIM}: silent for {len(gap)} steps ({gap[0]}..{gap[-1]}), "
+          f"rejoined at step "
           f"{min(s for s in goals[VICTIM] if s > gap[0])}; view ratio mean {summary['view_ratio_mean']:.3f} "
           f"min {summary['view_ratio_min']:.3f} over {summary['steps']} steps")
     assert summary["steps"] == STEPS

@@ -15,13 +15,10 @@ either would still respect the contract.
 from __future__ import annotations
 
 import pathlib
-import signal
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
-from typing import IO
 
 import pytest
 import rclpy
@@ -31,42 +28,19 @@ from rclpy.node import Node, NodeNameNonExistentError
 from flycam_agent.core.formation import ring_neighbours
 from flycam_agent.ros import ros_io
 
+from .runs import Process
+from .runs import start_process as _start
+from .runs import stop_processes as _stop
+
 pytestmark = [pytest.mark.ros]
 
 STEPS = 150
 DISCOVERY_TIMEOUT_S = 30.0
 WORLD_TIMEOUT_S = 90.0
-STOP_TIMEOUT_S = 10.0
 POLL_S = 0.05
 AGENT_NODE = "agent"
 PARAMETER_EVENTS = "/parameter_events"
 PARAMETER_EVENTS_TYPE = "rcl_interfaces/msg/ParameterEvent"
-
-
-@dataclass
-class Process:
-    name: str
-    popen: subprocess.Popen[bytes]
-    log: IO[bytes]
-
-
-def _start(name: str, command: list[str], logs: pathlib.Path, env: dict[str, str]) -> Process:
-    log = (logs / f"{name}.log").open("wb")
-    return Process(name, subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env), log)
-
-
-def _stop(processes: list[Process]) -> None:
-    """SIGINT every process still running (by its PID), then wait; SIGKILL what does not stop."""
-    for proc in processes:
-        if proc.popen.poll() is None:
-            proc.popen.send_signal(signal.SIGINT)
-    for proc in processes:
-        try:
-            proc.popen.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.popen.kill()
-            proc.popen.wait()
-        proc.log.close()
 
 
 def _wait_for_start(world: Process, log: pathlib.Path) -> None:
@@ -151,6 +125,7 @@ def test_agents_subscribe_only_to_their_contract(tmp_path: pathlib.Path, ros_env
     try:
         for i in range(1, n + 1):
             processes.append(_start(f"fc{i}", [sys.executable, "-m", "flycam_agent.ros.node", *ros,
+                                               "-p", "wait_for_recorder:=false",
                                                "-r", f"__ns:={ros_io.drone_namespace(i)}"], logs, ros_env))
         world = _start("world", [sys.executable, "-m", "flycam_world.ros.node", *ros, "-p", "backend:=kinematic",
                                  "-p", "wait_for_recorder:=false"], logs, ros_env)

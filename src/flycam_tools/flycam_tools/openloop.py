@@ -297,7 +297,8 @@ class _OpenLoop:
             log_path = logs / f"fc{i}.log"
             log = log_path.open("wb")
             command = [self.options.python, "-m", AGENT_MODULE, "--ros-args", "-r", f"__ns:=/fc{i}",
-                       "--params-file", str(self.params), "-p", "use_sim_time:=true"]
+                       "--params-file", str(self.params), "-p", "use_sim_time:=true",
+                       "-p", "wait_for_recorder:=false"]  # the replay reads their outputs, no recorder
             try:
                 process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                            start_new_session=True)  # Ctrl-C reaches us; we stop them by PID

@@ -183,11 +183,13 @@ class RecorderNode(Node):
 
     def _check_ready(self) -> None:
         """Ready once every per-step topic has its publisher (world or agent) matched by our subscription
-        (the reader's own match, not only the graph's list)."""
+        (the reader's own match, not only the graph's list), and our step acks their reader (the world)."""
         if self.ready_sent:
             return
         if any(sub.get_publisher_count() < 1
                for topic, sub in zip(self.topics, self.subscriptions_made, strict=True) if topic.per_step):
+            return
+        if self.pub_ack.get_subscription_count() < 1:
             return
         self.pub_ready.publish(StepAck(node=contract.RECORDER_NODE, step=0, message_count=0))
         self.ready_sent = True

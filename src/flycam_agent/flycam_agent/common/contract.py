@@ -61,6 +61,7 @@ __all__ = [
     "ShareKind",
     "agent_id_from_namespace",
     "agent_of_topic",
+    "agent_output_readers",
     "base_link_enu_frame",
     "base_link_frame",
     "camera_optical_frame",
@@ -71,6 +72,7 @@ __all__ = [
     "ready_name",
     "ring_neighbours",
     "step_of_ns",
+    "world_output_readers",
 ]
 
 # ----------------------------------------------------------------------------------------------- modes
@@ -284,6 +286,27 @@ def ring_neighbours(n: int, agent_id: int, k: int = 2) -> tuple[int, ...]:
         out.append((agent_id - 1 - offset) % n + 1)
         out.append((agent_id - 1 + offset) % n + 1)
     return tuple(out)
+
+
+# ----------------------------------------------------------------------------------------------- readers
+def agent_output_readers(neighbour_count: int, *, recorder: bool) -> dict[str, int]:
+    """How many processes read each output topic of an agent (suffix -> count; docs/INTERFACES.md, "subscribers"):
+    its ``neighbour_count`` ring neighbours (the velocity shares), the world or the flight controller (the goal)
+    and, with ``recorder``, the recorder (all four). An agent is ready only when each of its writers has matched
+    at least that many readers, so that none of them misses step 0 (a reader that is not even listed in the
+    graph yet is counted too)."""
+    also = 1 if recorder else 0
+    return {PREDICTED: neighbour_count + also, CONSENSUS: neighbour_count + also, DETECTION: also, GOAL: 1 + also}
+
+
+def world_output_readers(n: int, *, recorder: bool, own_clock_reader: bool) -> dict[str, int]:
+    """How many processes read each per-step topic the world publishes for a run of ``n`` drones (suffix of a
+    drone topic, or a global topic -> count): each drone's sensors are read by its agent and, with ``recorder``,
+    the recorder; the ground truth by the recorder; /clock by every node of the run (each runs with
+    use_sim_time: the ``n`` agents, the recorder, and the world itself when ``own_clock_reader``)."""
+    also = 1 if recorder else 0
+    per_drone = dict.fromkeys((IMAGE, PROJECTION, MOUNTING, ODOM, NEIGHBOURS), 1 + also)
+    return {**per_drone, GROUND_TRUTH_TOPIC: also, CLOCK_TOPIC: n + also + (1 if own_clock_reader else 0)}
 
 
 # ----------------------------------------------------------------------------------------------- time

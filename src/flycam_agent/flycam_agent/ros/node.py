@@ -31,6 +31,7 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
@@ -95,6 +96,12 @@ class AgentNode(Node):
         )
         self.ready_sent = False
         self.last_wait_log = time.monotonic()
+        wait_for_recorder = bool(self.declare_parameter(
+            "wait_for_recorder", True,
+            ParameterDescriptor(description="ready only once the recorder reads every output too (false: a run "
+                                            "without a recorder)"),
+        ).value)
+        self.output_readers = contract.agent_output_readers(len(self.neighbour_ids), recorder=wait_for_recorder)
 
         self.period = self.config.control_period
         self.optical_frame = contract.camera_optical_frame(self.agent_id)
@@ -102,18 +109,24 @@ class AgentNode(Node):
         # every per-step input is taken as CDR bytes (raw=True) and decoded by hand (flycam_agent.ros.cdr):
         # no message objects on the way in or out (docs/PERFORMANCE.md, section 8)
         stream = ros_io.STREAM_QOS
+        # the per-step inputs, whose publishers the ready handshake waits for (matched by the reader itself)
+        self.step_inputs: list[Any] = []
         if self.scenario.camera_mode == "rendered":
-            self.create_subscription(Image, contract.IMAGE, self._on_image, stream, raw=True)
+            self.step_inputs.append(self.create_subscription(Image, contract.IMAGE, self._on_image, stream, raw=True))
         else:
-            self.create_subscription(Detection, contract.PROJECTION, self._on_projection, stream, raw=True)
+            self.step_inputs.append(self.create_subscription(Detection, contract.PROJECTION, self._on_projection,
+                                                             stream, raw=True))
         self.create_subscription(CameraInfo, contract.CAMERA_INFO, self._on_camera_info, ros_io.CAMERA_INFO_QOS)
-        self.create_subscription(TransformStamped, contract.MOUNTING, self._on_mounting, ros_io.LATCHED_QOS, raw=True)
-        self.create_subscription(Odometry, contract.ODOM, self._on_odom, stream, raw=True)
-        self.create_subscription(NeighbourReadings, contract.NEIGHBOURS, self._on_neighbours, stream, raw=True)
+        mounting = self.create_subscription(TransformStamped, contract.MOUNTING, self._on_mounting, ros_io.LATCHED_QOS,
+                                            raw=True)
+        self.step_inputs += [mounting] if self.stabilised else []
+        self.step_inputs.append(self.create_subscription(Odometry, contract.ODOM, self._on_odom, stream, raw=True))
+        self.step_inputs.append(self.create_subscription(NeighbourReadings, contract.NEIGHBOURS, self._on_neighbours,
+                                                         stream, raw=True))
         for j in self.neighbour_ids:
             for suffix in (contract.PREDICTED, contract.CONSENSUS):
-                self.create_subscription(VelocityShare, drone_topic(j, suffix), self._share_handler(j), stream,
-                                         raw=True)
+                self.step_inputs.append(self.create_subscription(VelocityShare, drone_topic(j, suffix),
+                                                                 self._share_handler(j), stream, raw=True))
         self.pub_predicted = self.create_publisher(VelocityShare, contract.PREDICTED, stream)
         self.pub_consensus = self.create_publisher(VelocityShare, contract.CONSENSUS, stream)
         self.pub_detection = self.create_publisher(Detection, contract.DETECTION, stream)
@@ -139,29 +152,19 @@ class AgentNode(Node):
     def _missing_for_ready(self) -> list[str]:
         """What the ready handshake still waits for (empty when ready)."""
         missing = [] if self.scheduler.mounting is not None or self.stabilised else ["camera mounting"]
-        own_inputs = [contract.IMAGE if self.scenario.camera_mode == "rendered" else contract.PROJECTION,
-                      contract.ODOM, contract.NEIGHBOURS] + ([contract.MOUNTING] if self.stabilised else [])
-        namespace = self.get_namespace()
-        missing += [f"publisher of {namespace}/{t}" for t in own_inputs
-                    if self.count_publishers(f"{namespace}/{t}") < 1]
-        for j in self.neighbour_ids:
-            for suffix in (contract.PREDICTED, contract.CONSENSUS):
-                if self.count_publishers(drone_topic(j, suffix)) < 1:
-                    missing.append(f"publisher of {drone_topic(j, suffix)}")
-        needed = len(self.neighbour_ids)
-        for pub in (self.pub_predicted, self.pub_consensus):
+        # each input's publisher matched by our reader (a reader drops what an unmatched writer sends)
+        missing += [f"publisher of {sub.topic_name}" for sub in self.step_inputs if sub.get_publisher_count() < 1]
+        # every reader the contract names (neighbours, world, recorder) and every one the graph lists, matched by
+        # our own writer: a reader not matched yet, or not even listed yet, would miss this step's outputs
+        for suffix, pub in ((contract.PREDICTED, self.pub_predicted), (contract.CONSENSUS, self.pub_consensus),
+                            (contract.DETECTION, self.pub_detection), (contract.GOAL, self.pub_goal)):
+            needed = max(self.output_readers[suffix], self.count_subscribers(pub.topic_name))
             if pub.get_subscription_count() < needed:
-                missing.append(f"{needed} neighbour subscribers of {pub.topic_name}")
-        # every subscriber the graph knows (the world, the recorder) matched by our own writers too: a
-        # reader that the graph lists but the writer has not matched yet would miss this step's outputs
-        for pub in (self.pub_predicted, self.pub_consensus, self.pub_detection, self.pub_goal):
-            known = self.count_subscribers(pub.topic_name)
-            if pub.get_subscription_count() < known:
-                missing.append(f"{known} matched subscribers of {pub.topic_name}")
+                missing.append(f"{needed} matched subscribers of {pub.topic_name}")
         return missing
 
     def _check_ready(self) -> None:
-        """Send the ready handshake once every input has a publisher and both neighbours listen to us."""
+        """Send the ready handshake once every input has a publisher and every reader of our outputs listens."""
         if self.ready_sent:
             return
         missing = self._missing_for_ready()

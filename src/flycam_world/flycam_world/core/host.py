@@ -147,6 +147,8 @@ class WorldHost:
         on_step: called with the step index when a step begins, before the world senses it (a node whose
             drones are flown elsewhere publishes the clock there, so that the vehicles' own drivers read
             their sensors at the moment the world does).
+        unmatched: what else the start waits for, e.g. the readers of the world's own topics that its writers have
+            not matched yet (the node's; names like "2 matched subscribers of /fc1/odom"); None: nothing.
         clock: monotonic seconds (injectable for tests).
     """
 
@@ -163,6 +165,7 @@ class WorldHost:
         start_lead: float = 0.0,
         announce_start: Callable[[float], None] | None = None,
         on_step: Callable[[int], None] | None = None,
+        unmatched: Callable[[], list[str]] | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.world = world
@@ -173,6 +176,7 @@ class WorldHost:
         self.start_timeout = start_timeout
         self.extra_ready = frozenset(extra_ready)
         self.on_step = on_step
+        self.unmatched = unmatched
         self.start_lead = start_lead
         self.announce_start = announce_start
         self.start_at: float | None = None  # clock time of step 0, once decided (with a start lead)
@@ -215,6 +219,8 @@ class WorldHost:
         missing = self.expected_ready() - self.ready
         if not self.world.render_ready():
             missing.add("render workers")
+        if self.unmatched is not None:
+            missing.update(self.unmatched())
         return sorted(missing)
 
     def check_start(self) -> bool:

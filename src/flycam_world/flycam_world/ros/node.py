@@ -164,7 +164,8 @@ class WorldNode(Node):
                               extra_ready=() if extra_ready is None else extra_ready(self.scenario),
                               start_lead=0.0 if start_lead is None else start_lead(self.scenario),
                               announce_start=self._announce_start,
-                              on_step=None if flies_drones else self._publish_clock)
+                              on_step=None if flies_drones else self._publish_clock,
+                              unmatched=self._unmatched_readers)
         self.pub_start = (self.create_publisher(StepAck, START_TOPIC, ros_io.LATCHED_QOS)
                           if self.host.start_lead > 0.0 else None)
         self.create_subscription(StepAck, contract.STEP_ACK_TOPIC, self._on_ack, stream, raw=True)
@@ -247,6 +248,32 @@ class WorldNode(Node):
         optical, _odom, base_link, _enu = self.frames[agent_id]
         self.pubs[agent_id]["mounting"].publish(cdr.encode_transform(stamp, base_link, optical, _NO_TRANSLATION,
                                                                      q_xyzw.tolist()))
+
+    def _step_writers(self) -> list[tuple[str, Any]]:
+        """Every per-step writer of this node with the contract name of its topic (a suffix or a global topic)."""
+        writers: list[tuple[str, Any]] = [(contract.CLOCK_TOPIC, self.pub_clock),
+                                          (contract.GROUND_TRUTH_TOPIC, self.pub_truth)]
+        camera = contract.IMAGE if self.scenario.camera_mode == "rendered" else contract.PROJECTION
+        for pubs in self.pubs.values():
+            writers += [(camera, pubs["camera"]), (contract.NEIGHBOURS, pubs["neighbours"])]
+            if "odom" in pubs:
+                writers.append((contract.ODOM, pubs["odom"]))
+            if "mounting" in pubs and self.stabilised:  # per step; a rigid mounting is latched (late joiners get it)
+                writers.append((contract.MOUNTING, pubs["mounting"]))
+        return writers
+
+    def _unmatched_readers(self) -> list[str]:
+        """The per-step writers that have not yet matched every reader the contract names
+        (:func:`~flycam_agent.common.contract.world_output_readers`) or the graph lists: a reader not matched yet,
+        or not even listed yet, would miss step 0."""
+        expected = contract.world_output_readers(len(self.ids), recorder=self.host.need_recorder,
+                                                 own_clock_reader=bool(self.get_parameter("use_sim_time").value))
+        missing = []
+        for name, pub in self._step_writers():
+            needed = max(expected[name], self.count_subscribers(pub.topic_name))
+            if pub.get_subscription_count() < needed:
+                missing.append(f"{needed} matched subscribers of {pub.topic_name}")
+        return missing
 
     def _check_start(self) -> None:
         started = self.host.check_start()
