@@ -6,7 +6,10 @@ times, each pytest run under a CPU hog (one busy loop per core, ``nice`` 0, a ha
 one line per run and the count of passes per world, k/n. Not part of the suite (about 2 minutes a run).
 
     source launch_scripts/env.sh
-    python benchmarks/loop_agent_killed.py --runs 30 [--no-hog] [--out DIR]
+    python benchmarks/loop_agent_killed.py --runs 30 [--no-hog] [--out DIR] [--minutes M]
+
+``--minutes M``: start no new run after M minutes (the run in progress ends normally); the report counts the
+runs done.
 
 Every run's junit XML and output are kept in ``--out`` (default: a new temp dir). Exit status 0 when every
 test of every run passed.
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import math
 import os
 import pathlib
 import subprocess
@@ -60,6 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=30, help="pytest runs (each runs both worlds)")
     parser.add_argument("--no-hog", action="store_true", help="no CPU hog: the machine as it is")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="keep every run's log here")
+    parser.add_argument("--minutes", type=float, default=math.inf, help="start no new run after this many minutes")
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
@@ -69,7 +74,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     base = args.out or pathlib.Path(tempfile.mkdtemp(prefix="flycam_killed_loop_"))
     passed: collections.Counter[str] = collections.Counter()
     seen: collections.Counter[str] = collections.Counter()
+    stop_at = time.monotonic() + 60.0 * args.minutes
     for index in range(args.runs):
+        if time.monotonic() > stop_at:
+            print(f"--minutes {args.minutes:g} reached: {index} of {args.runs} runs done")
+            break
         out = base / f"run{index:03d}"
         out.mkdir(parents=True, exist_ok=True)
         load = os.getloadavg()[0]

@@ -6,7 +6,8 @@ its ``step`` field agrees with its stamp), one of every other per-step topic, on
 the camera info once per drone (latched, stamped 0), and the camera mounting: one per drone and step
 for a stabilised mount (locked, the default), one latched per drone for a rigid camera; and the
 recorder's 3D scene: one /tf and one /flycam/markers per step, one /tf_static. Run on both world
-implementations: each must keep the lockstep contract.
+implementations: each must keep the lockstep contract. The pybullet run is under a CPU hog (one busy loop per
+core, test/integration/load.py): load must not change the counts; its time limit scales with the measured slowdown.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from flycam_agent.common.contract import STABILISED_MOUNTS
 from flycam_agent.common.scenario import load_scenario
 from flycam_tools.bag import CLOCK_TOPIC, expected_topics, iter_messages
 
+from .load import scaled
 from .runs import run_formation
 
 pytestmark = [pytest.mark.ros]
@@ -39,12 +41,17 @@ def _stamp_ns(topic: str, msg: object) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-@pytest.mark.parametrize(("world", "mount"), [("pybullet", "locked"), ("kinematic", "rigid")])
+RUN_TIMEOUT_S = 300.0  # [s] on an idle machine
+
+
+@pytest.mark.parametrize(("world", "mount", "machine"), [("pybullet", "locked", "hog"), ("kinematic", "rigid", "idle")],
+                         indirect=["machine"])
 def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: dict[str, str], world: str,
-                                              mount: str) -> None:
+                                              mount: str, machine: float) -> None:
     out = tmp_path / "run"
     run_formation(out, ["--world", world, "--scenario", "t1", "--n", str(N), "--camera", "rendered", "--lockstep",
-                        "--mount", mount, "--set", f"steps={STEPS}"], env=ros_env)
+                        "--mount", mount, "--set", f"steps={STEPS}"], env=ros_env,
+                  timeout_s=scaled(RUN_TIMEOUT_S, machine))
     scenario = load_scenario(out / "scenario.yaml")
     assert (scenario.n_cameras, scenario.trajectory, scenario.camera_mode, scenario.lockstep) == (N, "T1", "rendered",
                                                                                                   True)
@@ -96,5 +103,6 @@ def test_one_message_per_topic_drone_and_step(tmp_path: pathlib.Path, ros_env: d
     for topic in SCENE_TOPICS:
         assert scene[topic] == {k: 1 for k in every_step}, f"{topic}: {dict(scene[topic])}"
     assert scene["/tf_static"] == {0: 1 if scenario.camera_mount in STABILISED_MOUNTS else 1 + N}
-    print(f"{world}: {STEPS} steps x {N} drones, {sum(images.values())} images, {sum(goals.values())} goals, "
+    print(f"{world}, slowdown {machine:.2f}: {STEPS} steps x {N} drones, {sum(images.values())} images, "
+          f"{sum(goals.values())} goals, "
           f"{sum(sum(c.values()) for c in per_step.values())} per-step messages")

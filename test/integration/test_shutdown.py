@@ -3,7 +3,8 @@ holding every step up to the stop, and no process of the run.
 
 The run is T1 (2000 steps), stopped once the bag file has grown past a few hundred kB, i.e. well
 inside the run. The bag is read back with rosbags (flycam_tools.bag) and with the `mcap`
-package's own reader.
+package's own reader. The kinematic runs are under a CPU hog (one busy loop per core, test/integration/load.py);
+the time limits scale with the measured slowdown.
 """
 
 from __future__ import annotations
@@ -20,13 +21,15 @@ from mcap.reader import make_reader
 
 from flycam_tools.bag import iter_messages, read_run
 
+from .load import scaled
 from .runs import RUN_FORMATION
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 N = 6
 GROWN_BYTES = 400_000
-TIMEOUT_S = 120.0
+TIMEOUT_S = 120.0  # [s] on an idle machine: the run to get going
+STOP_S = 60.0  # [s] on an idle machine: the launch script to stop everything after the signal
 
 
 def _processes_mentioning(text: str) -> list[str]:
@@ -43,16 +46,17 @@ def _processes_mentioning(text: str) -> list[str]:
     return found
 
 
-@pytest.mark.parametrize("world", ["pybullet", "kinematic"])
+@pytest.mark.parametrize(("world", "machine"), [("pybullet", "idle"), ("kinematic", "hog")], indirect=["machine"])
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_stop_mid_run_keeps_every_step(tmp_path: pathlib.Path, ros_env: dict[str, str], sig: int, world: str) -> None:
+def test_stop_mid_run_keeps_every_step(tmp_path: pathlib.Path, ros_env: dict[str, str], sig: int, world: str,
+                                       machine: float) -> None:
     out = tmp_path / "run"
     script = subprocess.Popen(
         ["bash", str(RUN_FORMATION), "--out", str(out), "--world", world, "--scenario", "t1", "--n", str(N),
          "--camera", "projection"],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + TIMEOUT_S
+        deadline = time.monotonic() + scaled(TIMEOUT_S, machine)
         bag_file: pathlib.Path | None = None
         while time.monotonic() < deadline and script.poll() is None:
             files = list((out / "bag").glob("*.mcap")) if (out / "bag").is_dir() else []
@@ -62,7 +66,7 @@ def test_stop_mid_run_keeps_every_step(tmp_path: pathlib.Path, ros_env: dict[str
             time.sleep(0.1)
         assert bag_file is not None, "the run did not get going"
         script.send_signal(sig)
-        _, err = script.communicate(timeout=60)
+        _, err = script.communicate(timeout=scaled(STOP_S, machine))
     finally:
         if script.poll() is None:
             script.kill()
