@@ -2,8 +2,9 @@
 
 The talker publishes one StepAck carrying TEXT (transient-local, so a late listener still gets it)
 and exits 0 once the listener has answered on a reply topic (1 after 30 s without an answer).
-The listener prints `<TEXT> <step> <ROS_DOMAIN_ID>` for the first message, answers, and exits 0
-once the talker has gone (1 on timeout).
+The listener prints `<TEXT> <step> <ROS_DOMAIN_ID> <SHM>` for the first message (SHM: how many Fast DDS
+shared-memory ports, /dev/shm/fastrtps_port*, this process maps: the transport its data came through),
+answers, and exits 0 once the talker has gone (1 on timeout).
 """
 
 from __future__ import annotations
@@ -47,7 +48,9 @@ def listen() -> int:
         rclpy.spin_once(node, timeout_sec=0.1)
     if not got:
         return 1
-    print(got[0].node, got[0].step, os.environ.get("ROS_DOMAIN_ID"), flush=True)
+    with open("/proc/self/maps") as maps:
+        shm_ports = {line.split()[-1] for line in maps if "/dev/shm/fastrtps_port" in line}
+    print(got[0].node, got[0].step, os.environ.get("ROS_DOMAIN_ID"), len(shm_ports), flush=True)
     reply = node.create_publisher(StepAck, REPLY_TOPIC, QOS)
     reply.publish(got[0])
     # stay until the talker has read the reply and left (its subscription disappears)

@@ -1,5 +1,5 @@
-"""launch_scripts/env.sh: processes started through it talk to each other, on loopback only,
-and two concurrent runs get different ROS domain ids."""
+"""launch_scripts/env.sh: processes started through it talk to each other, on loopback only (user data over
+UDP on 127.0.0.1, no Fast DDS shared-memory port), and two concurrent runs get different ROS domain ids."""
 
 from __future__ import annotations
 
@@ -29,9 +29,10 @@ def test_message_goes_from_one_process_to_another(ros_env: dict[str, str]) -> No
     try:
         out, err = listener.communicate(timeout=60)
         assert listener.returncode == 0, err
-        text, step, domain = out.split()
+        text, step, domain, shm_ports = out.split()
         assert (text, step) == ("hello-flycam", "7")
         assert domain == ros_env["ROS_DOMAIN_ID"]
+        assert shm_ports == "0", "the message came through Fast DDS shared memory (fastdds_profile.xml not applied)"
         assert talker.wait(timeout=60) == 0
     finally:
         for proc in (talker, listener):
