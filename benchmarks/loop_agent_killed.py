@@ -22,6 +22,7 @@ import collections
 import math
 import os
 import pathlib
+import signal
 import subprocess
 import sys
 import tempfile
@@ -44,9 +45,11 @@ def run_once(out: pathlib.Path) -> tuple[dict[str, str], float]:
     junit = out / "junit.xml"
     started = time.monotonic()
     with (out / "pytest.log").open("w") as log:
+        # SIGINT back to its default in pytest and all it starts (started from a background job, we ignore it)
         subprocess.run([sys.executable, "-m", "pytest", TEST, "-q", "-s", "-p", "no:cacheprovider",
                         f"--junitxml={junit}"], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                       timeout=RUN_TIMEOUT_S, check=False)
+                       timeout=RUN_TIMEOUT_S, check=False,
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     wall = time.monotonic() - started
     outcomes: dict[str, str] = {}
     if junit.is_file():

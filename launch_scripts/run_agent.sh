@@ -37,7 +37,7 @@ agent_pid=""
 cleanup() {
   trap - EXIT INT TERM
   if [ -n "$agent_pid" ] && kill -0 "$agent_pid" 2>/dev/null; then
-    kill -INT "$agent_pid" 2>/dev/null || true
+    kill -TERM "$agent_pid" 2>/dev/null || true  # TERM: a SIGINT ignored by our parent is ignored by the agent too
     wait "$agent_pid" 2>/dev/null || true
   fi
   rm -f "$params"

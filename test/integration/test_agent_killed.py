@@ -84,7 +84,9 @@ def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, fresh_ros
     finally:
         for proc in (script, restarted):
             if proc is not None and proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
+                # SIGTERM, not SIGINT: a bash started from a background job ignores SIGINT and cannot trap it,
+                # so its agent would outlive it and sit on the next test's domain (seen: "duplicate agent ids")
+                proc.send_signal(signal.SIGTERM)
                 try:
                     proc.wait(timeout=20)
                 except subprocess.TimeoutExpired:
