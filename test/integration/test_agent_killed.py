@@ -46,11 +46,14 @@ def _pids_of(*needles: str) -> list[int]:
     return found
 
 
-def _wait_for(predicate: object, timeout_s: float, what: str) -> None:
+def _wait_for(predicate: object, timeout_s: float, what: str, script: subprocess.Popen[str] | None = None) -> None:
+    """Poll ``predicate`` until true; AssertionError after ``timeout_s`` [s], or at once when ``script`` has exited."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if predicate():  # type: ignore[operator]
             return
+        if script is not None and script.poll() is not None:
+            raise AssertionError(f"the launch script exited ({script.returncode}) while waiting for {what}")
         time.sleep(0.1)
     raise AssertionError(f"timed out waiting for {what}")
 
@@ -68,13 +71,14 @@ def test_killed_agent_is_tolerated_and_rejoins(tmp_path: pathlib.Path, fresh_ros
     restarted: subprocess.Popen[str] | None = None
     try:
         bag_grown = lambda: any(p.stat().st_size > 150_000 for p in (out / "bag").glob("*.mcap"))  # noqa: E731
-        _wait_for(lambda: (out / "bag").is_dir() and bag_grown(), scaled(120, machine), "the run to get going")
+        _wait_for(lambda: (out / "bag").is_dir() and bag_grown(), scaled(120, machine), "the run to get going",
+                  script)
         victims = _pids_of("flycam_agent.ros.node", f"__ns:=/fc{VICTIM}", str(out))
         assert len(victims) == 1, victims
         os.kill(victims[0], signal.SIGKILL)
         world_log = out / "logs" / "world.log"
         _wait_for(lambda: f"no goal from drones [{VICTIM}]" in world_log.read_text(), scaled(60, machine),
-                  "the world's timeout")
+                  "the world's timeout", script)
         restarted = subprocess.Popen(
             ["bash", str(REPO_ROOT / "launch_scripts" / "run_agent.sh"), "--id", str(VICTIM),
              "--scenario", str(out / "scenario.yaml"), "--log", str(tmp_path / "restarted.log")],
