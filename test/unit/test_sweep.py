@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import pathlib
 import subprocess
 import sys
@@ -25,6 +26,7 @@ def _sweep(tmp_path: pathlib.Path, *extra: str) -> subprocess.CompletedProcess[s
     return subprocess.run(
         [sys.executable, "-m", "flycam_tools.sweep", str(tmp_path / "tiny.yaml"), "--cache", str(tmp_path / "cache"),
          "--out", str(tmp_path / "tiny.csv"), "--jobs", "2", *extra],
+        env={k: v for k, v in os.environ.items() if k != "FLYCAM_SCHEDULER"},
         capture_output=True, text=True, timeout=300, check=False,
     )
 
@@ -79,3 +81,47 @@ def test_bad_sweep_files(tmp_path: pathlib.Path, text: str, message: str) -> Non
     path.write_text(text)
     with pytest.raises(SweepError, match=message):
         load_sweep(path)
+
+
+FAILING = """
+name: tiny
+scenario: lt
+set: {camera_mode: projection, steps: 15, n_cameras: 3}
+grid:
+  trajectory: [LT, no_such_trajectory.csv, ST]
+"""
+
+
+def test_a_run_that_raises_is_recorded_not_cached_and_the_sweep_goes_on(tmp_path: pathlib.Path) -> None:
+    (tmp_path / "tiny.yaml").write_text(FAILING)
+    first = _sweep(tmp_path)
+    assert first.returncode == 1, first.stderr
+    assert "1 of 3 runs failed" in first.stderr and "Traceback" not in first.stderr
+    with (tmp_path / "tiny.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [r["trajectory"] for r in rows] == ["LT", "no_such_trajectory.csv", "ST"]
+    assert rows[0]["error"] == rows[2]["error"] == ""
+    assert float(rows[0]["view_ratio_mean"]) > 0 and float(rows[2]["view_ratio_mean"]) > 0
+    assert rows[1]["view_ratio_mean"] == "" and "no_such_trajectory.csv: does not exist" in rows[1]["error"]
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 2
+    again = _sweep(tmp_path)  # the failed run is tried again, the others are cached
+    assert "3 runs, 2 cached, 1 to run" in again.stderr
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (("--scheduler", "localhost"), "scheduler address 'localhost' is not tcp://HOST:PORT"),
+        (("--scheduler", "tcp://127.0.0.1:99999"), "is not tcp://HOST:PORT"),
+        (("--scheduler", "tcp://127.0.0.1:8786", "--jobs", "2"), "--jobs is for runs on this machine"),
+        (("--local", "ray"), "argument --local: invalid choice"),
+    ],
+)
+def test_bad_cluster_options_are_one_line(tmp_path: pathlib.Path, options: tuple[str, ...], message: str) -> None:
+    (tmp_path / "tiny.yaml").write_text(TINY)
+    args = [sys.executable, "-m", "flycam_tools.sweep", str(tmp_path / "tiny.yaml"), "--cache",
+            str(tmp_path / "cache"), *options]
+    result = subprocess.run(args, capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 2
+    assert len(result.stderr.splitlines()) == 1 and message in result.stderr, result.stderr
+    assert not (tmp_path / "cache").exists()

@@ -4,7 +4,10 @@ Reads the results of the shipped sweeps (``flycam_tools/sweeps/fig*.yaml`` and `
 sweep cache, runs the missing ones through :func:`flycam_tools.sweep.run_sweep` (unless ``--no-run``),
 and writes one PNG per figure plus ``tables.md`` (the numbers behind them) into the output directory::
 
-    flycam-figures [--cache runs/sweep-cache] [--out docs/figures] [--jobs J] [--no-run] [--only fig4,fig9]
+    flycam-figures [--cache runs/sweep-cache] [--out docs/figures] [--scheduler tcp://HOST:PORT] [--local pool|dask]
+                   [--jobs J] [--no-run] [--only fig4,fig9]
+
+The missing runs go where flycam-sweep sends them (``--scheduler``, ``$FLYCAM_SCHEDULER``, docs/CLUSTER.md).
 
 A cached result is found by its key (:func:`flycam_tools.sweep.cache_key`) or, failing that, by content:
 a stored result whose scenario equals the wanted one on every stored key, the wanted scenario's other
@@ -36,7 +39,16 @@ from flycam_agent.common.scenario import Scenario
 from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import FlycamError
 from flycam_tools.metrics import lost_recovery, turn_response, turn_steps
-from flycam_tools.sweep import DEFAULT_CACHE, Sweep, cache_key, load_sweep, run_sweep, sweep_file
+from flycam_tools.sweep import (
+    DEFAULT_CACHE,
+    Sweep,
+    add_cluster_arguments,
+    cache_key,
+    cluster_options,
+    load_sweep,
+    run_sweep,
+    sweep_file,
+)
 from flycam_world.core.trajectories import load_trajectory
 
 __all__ = [
@@ -141,14 +153,20 @@ class Results:
 
 
 def load_results(
-    name: str, index: ResultIndex, *, cache: pathlib.Path, run: bool, jobs: int | None
+    name: str, index: ResultIndex, *, cache: pathlib.Path, run: bool, cluster: Mapping[str, Any] | None = None
 ) -> Results | None:
-    """The results of shipped sweep ``name``; missing runs are run (``run``) or the sweep is skipped (None)."""
+    """The results of shipped sweep ``name``; missing runs are run (``run``) or the sweep is skipped (None).
+
+    ``cluster``: where the missing runs go (keyword arguments of :func:`flycam_tools.sweep.run_sweep`).
+    """
     sweep = load_sweep(sweep_file(name))
     found = [index.find(scenario) for _, scenario in sweep.runs]
     missing = tuple(run_ for run_, path in zip(sweep.runs, found, strict=True) if path is None)
     if missing and run:
-        run_sweep(Sweep(name=sweep.name, axes=sweep.axes, runs=missing), cache=cache, jobs=jobs)
+        outcome = run_sweep(Sweep(name=sweep.name, axes=sweep.axes, runs=missing), cache=cache, **(cluster or {}))
+        failed = [result["error"] for result in outcome if "error" in result]
+        if failed:
+            raise FlycamError(f"{name}: {len(failed)} of {len(missing)} runs failed, first: {failed[0]}")
         index.forget()
         found = [index.find(scenario) for _, scenario in sweep.runs]
         if any(path is None for path in found):
@@ -558,10 +576,13 @@ CACHED_ONLY: frozenset[str] = frozenset()
 
 
 def make_figures(
-    *, cache: pathlib.Path, out: pathlib.Path, run: bool = True, jobs: int | None = None,
+    *, cache: pathlib.Path, out: pathlib.Path, run: bool = True, cluster: Mapping[str, Any] | None = None,
     only: Sequence[str] | None = None,
 ) -> list[pathlib.Path]:
-    """Draw the figures (all, or those named in ``only``) into ``out``; write ``out/tables.md``; return the paths."""
+    """Draw the figures (all, or those named in ``only``) into ``out``; write ``out/tables.md``; return the paths.
+
+    ``cluster``: where missing runs go (keyword arguments of :func:`flycam_tools.sweep.run_sweep`).
+    """
     names = list(FIGURES) if not only else list(only)
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
@@ -571,7 +592,7 @@ def make_figures(
     sections = []
     for name in names:
         sweeps, draw = FIGURES[name]
-        loaded = {s: load_results(s, index, cache=cache, run=run and s not in CACHED_ONLY, jobs=jobs)
+        loaded = {s: load_results(s, index, cache=cache, run=run and s not in CACHED_ONLY, cluster=cluster)
                   for s in sweeps}
         if loaded[sweeps[0]] is None:  # the first sweep is the figure's own; the others may be partial or absent
             continue
@@ -592,14 +613,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = OneLineParser(prog=PROG, description="Draw the paper's experiment figures from the sweeps.")
     parser.add_argument("--cache", type=pathlib.Path, default=DEFAULT_CACHE, help=f"sweep cache ({DEFAULT_CACHE})")
     parser.add_argument("--out", type=pathlib.Path, default=DEFAULT_OUT, help=f"output directory ({DEFAULT_OUT})")
-    parser.add_argument("--jobs", type=int, default=None, help="worker processes for missing runs (default: all)")
+    add_cluster_arguments(parser)
     parser.add_argument("--no-run", action="store_true", help="only draw figures whose runs are all cached")
     parser.add_argument("--only", default="", help=f"comma-separated figures ({', '.join(FIGURES)})")
     args = parser.parse_args(argv)
     started = time.perf_counter()
     try:
         only = [s.strip() for s in args.only.split(",") if s.strip()]
-        make_figures(cache=args.cache, out=args.out, run=not args.no_run, jobs=args.jobs, only=only)
+        make_figures(cache=args.cache, out=args.out, run=not args.no_run, cluster=cluster_options(args), only=only)
     except FlycamError as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2

@@ -1,4 +1,4 @@
-"""``flycam-sweep``: run a grid of scenarios with the reference loop on every CPU core.
+"""``flycam-sweep``: run a grid of scenarios with the reference loop, on every core or on a Dask cluster.
 
 A sweep file (YAML)::
 
@@ -14,22 +14,36 @@ A sweep file (YAML)::
 Each run's result (its summary and per-step series) is stored in a cache directory under a key
 that hashes the full resolved scenario and the flycam version, written atomically. So an
 interrupted sweep resumes where it stopped and a finished one is not run again. The table
-(CSV, one row per run: the grid values, then the measures) is written at the end.
+(CSV, one row per run: the grid values, then the measures, then ``error``) is written at the end.
 
-    flycam-sweep SWEEP.yaml [--cache DIR] [--out TABLE.csv] [--jobs J] [--dry-run]
+Where the runs go: without a scheduler, on this machine (``--jobs`` processes, default every core,
+of a process pool or, ``--local dask``, a local Dask cluster); with ``--scheduler tcp://HOST:PORT``
+(or ``$FLYCAM_SCHEDULER``), on a running Dask cluster (docs/CLUSTER.md). Each run's scenario goes to
+a worker as a plain dict, the worker sends the result back and this process alone writes the cache,
+so workers need no shared disk. A run that raises is recorded in its row's ``error`` column and not
+cached (the next sweep runs it again); the sweep goes on and exits 1. A scheduler that cannot be
+reached is one line and exit 2; Ctrl-C keeps what is cached and exits 130.
+
+    flycam-sweep SWEEP.yaml [--cache DIR] [--out TABLE.csv] [--scheduler tcp://HOST:PORT]
+                 [--local pool|dask] [--jobs J] [--dry-run]
 """
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import csv
 import dataclasses
 import hashlib
+import importlib.util
 import itertools
 import json
+import logging
 import os
 import pathlib
+import re
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from importlib import resources
 from typing import Any
@@ -39,14 +53,44 @@ import yaml
 import flycam_tools
 from flycam_agent.common.scenario import Scenario, ScenarioError, from_mapping, load_scenario
 from flycam_tools.cli import OneLineParser
-from flycam_tools.errors import FlycamError
+from flycam_tools.errors import FlycamError, one_line
 from flycam_tools.metrics import SUMMARY_KEYS, neighbour_pairs, summarise
 from flycam_tools.reference import run_reference
 
-__all__ = ["Sweep", "SweepError", "cache_key", "load_sweep", "main", "run_sweep", "sweep_file"]
+__all__ = [
+    "ALLOWED_FAILURES",
+    "SCHEDULER_ENV",
+    "Sweep",
+    "SweepError",
+    "add_cluster_arguments",
+    "cache_key",
+    "cluster_options",
+    "load_sweep",
+    "main",
+    "run_result",
+    "run_sweep",
+    "scheduler_address",
+    "sweep_file",
+    "write_table",
+]
 
 PROG = "flycam-sweep"
 DEFAULT_CACHE = pathlib.Path("runs") / "sweep-cache"
+SCHEDULER_ENV = "FLYCAM_SCHEDULER"
+LOCAL_BACKENDS = ("pool", "dask")
+DEFAULT_LOCAL = "pool"
+"""Without a scheduler: the process pool (measured against a local Dask cluster in docs/CLUSTER.md)."""
+CONNECT_TIMEOUT_S = 5.0
+"""How long the client tries to reach a scheduler [s] before the sweep stops with one line, exit 2."""
+WORKER_WAIT_S = 60.0
+"""How long the client waits for a first worker on a scheduler that has none [s]."""
+ALLOWED_FAILURES = 3
+"""A run whose worker dies is re-run on another; after this many deaths it is recorded as failed
+(Dask's ``distributed.scheduler.allowed-failures``, set for the local cluster; a scheduler started by
+hand has its own, default 3). A run that raises is not re-run: it would raise again."""
+ADDRESS_PATTERN = re.compile(r"(?:(?P<protocol>tcp|tls)://)?(?P<host>\[[0-9A-Fa-f:]+\]|[A-Za-z0-9._-]+):(?P<port>[0-9]{1,5})")
+MAX_PORT = 65536
+ERROR_COLUMN = "error"
 
 
 class SweepError(FlycamError):
@@ -113,74 +157,233 @@ def cache_key(scenario: Scenario) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()[:24]
 
 
-def _run_one(scenario_values: dict[str, Any], target: str) -> str:
-    """Worker: run one scenario with the reference loop and store its result (atomically)."""
+def run_result(scenario_values: dict[str, Any]) -> dict[str, Any]:
+    """Worker side: run one scenario (a plain dict, :meth:`Scenario.as_dict`) with the reference loop.
+
+    Returns the run's result: the summary measures, the per-step series, the scenario and the flycam
+    version of the worker. Writes nothing (the client alone writes the cache), so a worker needs no
+    shared disk, only the installed flycam packages.
+    """
     scenario = from_mapping(scenario_values, source="sweep")
     arrays = run_reference(scenario)
     summary = summarise(arrays.ground_truth_series(), arrays.detection_series(),
                         neighbour_pairs=neighbour_pairs(scenario.n_cameras, scenario.neighbours))
     summary["scenario"] = scenario.as_dict()
     summary["version"] = flycam_tools.__version__
-    path = pathlib.Path(target)
-    tmp = path.with_name(path.name + f".{os.getpid()}.partial")
-    tmp.write_text(json.dumps(summary) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
-    return target
+    return summary
 
 
-def _progress(total: int) -> Any:
+def scheduler_address(text: str) -> str:
+    """``text`` as a Dask scheduler address ``tcp://HOST:PORT`` (``HOST:PORT`` gets ``tcp://``), else SweepError."""
+    match = ADDRESS_PATTERN.fullmatch(text.strip())
+    if match is None or not 0 < int(match["port"]) < MAX_PORT:
+        raise SweepError(f"scheduler address {text!r} is not tcp://HOST:PORT")
+    return f"{match['protocol'] or 'tcp'}://{match['host']}:{match['port']}"
+
+
+def add_cluster_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of where the runs go (flycam-sweep and flycam-figures): ``--scheduler``, ``--local``, ``--jobs``."""
+    parser.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                        help=f"a running Dask scheduler to send the runs to (default: ${SCHEDULER_ENV}; "
+                             "unset: run on this machine); docs/CLUSTER.md")
+    parser.add_argument("--local", choices=LOCAL_BACKENDS, default=DEFAULT_LOCAL,
+                        help=f"without a scheduler: a process pool or a local Dask cluster (default: {DEFAULT_LOCAL})")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="processes on this machine (default: all CPU cores); not with a scheduler")
+
+
+def cluster_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments of :func:`run_sweep` from :func:`add_cluster_arguments`' options (and the environment)."""
+    text = args.scheduler if args.scheduler is not None else os.environ.get(SCHEDULER_ENV) or None
+    scheduler = scheduler_address(text) if text is not None else None
+    if scheduler is not None and args.jobs is not None:
+        raise SweepError(f"--jobs is for runs on this machine; the workers of {scheduler} decide how many run")
+    if args.jobs is not None and args.jobs < 1:
+        raise SweepError(f"--jobs {args.jobs}: must be >= 1")
+    return {"scheduler": scheduler, "jobs": args.jobs, "local": args.local}
+
+
+@dataclasses.dataclass(frozen=True)
+class _Backend:
+    """Where the runs go: ``submit(scenario dict, key)`` gives a future, ``as_completed`` yields them as they finish."""
+
+    submit: Callable[[dict[str, Any], str], Any]
+    as_completed: Callable[[list[Any]], Iterable[Any]]
+    workers: Callable[[], int]
+    where: str
+    dashboard: str | None = None
+    cancel: Callable[[list[Any]], None] = lambda futures: None
+
+
+def _cancel_all(futures: list[Any]) -> None:
+    for future in futures:
+        future.cancel()
+
+
+@contextlib.contextmanager
+def _pool(workers: int) -> Iterator[_Backend]:
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        yield _Backend(submit=lambda values, _key: pool.submit(run_result, values), as_completed=as_completed,
+                       workers=lambda: workers, where=f"{workers} processes",
+                       cancel=_cancel_all)
+
+
+@contextlib.contextmanager
+def _quiet_dask() -> Iterator[None]:
+    """Dask's own log lines (connection retries, removed workers) off the client's stderr: the sweep reports."""
+    loggers = [logging.getLogger(name) for name in ("distributed", "tornado")]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for logger, level in zip(loggers, levels, strict=True):
+            logger.setLevel(level)
+
+
+@contextlib.contextmanager
+def _dask(scheduler: str | None, workers: int) -> Iterator[_Backend]:
+    import dask
+    import distributed
+
+    with _quiet_dask(), contextlib.ExitStack() as stack:
+        cluster = None
+        if scheduler is None:
+            with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+                cluster = stack.enter_context(distributed.LocalCluster(
+                    n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", scheduler_port=0,
+                    dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL))
+        try:
+            with dask.config.set({"distributed.comm.timeouts.connect": f"{CONNECT_TIMEOUT_S}s"}):
+                client = stack.enter_context(distributed.Client(
+                    cluster if cluster is not None else scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False))
+        except (OSError, TimeoutError) as err:
+            raise SweepError(f"cannot reach the Dask scheduler at {scheduler} "
+                             f"(within {CONNECT_TIMEOUT_S:g} s)") from err
+        try:
+            client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        except TimeoutError as err:
+            raise SweepError(f"no worker joined the Dask scheduler at {scheduler} within {WORKER_WAIT_S:g} s") from err
+
+        def count() -> int:
+            return sum(int(w.get("nthreads", 1)) for w in client.scheduler_info()["workers"].values())
+
+        where = (f"a local Dask cluster of {count()} workers" if cluster is not None
+                 else f"the Dask cluster at {scheduler} ({count()} workers)")
+        # the scheduler's HTTP server always runs; its dashboard pages need bokeh (not a flycam dependency)
+        served = bool(client.scheduler_info().get("services", {}).get("dashboard"))
+        link = client.dashboard_link if served and (cluster is None or importlib.util.find_spec("bokeh")) else None
+        yield _Backend(
+            submit=lambda values, key: client.submit(run_result, values, key=key, pure=False, retries=0),
+            as_completed=lambda futures: distributed.as_completed(futures, loop=client.loop),
+            workers=count, where=where, dashboard=link,
+            cancel=lambda futures: client.cancel(futures))
+
+
+def _backend(*, scheduler: str | None, jobs: int | None, local: str, runs: int) -> contextlib.AbstractContextManager[
+        _Backend]:
+    workers = min(max(1, jobs if jobs else (os.cpu_count() or 1)), max(runs, 1))
+    if scheduler is None and local == "pool":
+        return _pool(workers)
+    return _dask(scheduler, workers)
+
+
+def _progress(total: int, workers: int) -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=PROG, unit="run", file=sys.stderr, disable=not sys.stderr.isatty())
+    return tqdm(total=total, desc=f"{PROG} ({workers} workers)", unit="run", file=sys.stderr,
+                disable=not sys.stderr.isatty())
 
 
-def run_sweep(sweep: Sweep, *, cache: pathlib.Path, jobs: int | None = None) -> list[dict[str, Any]]:
-    """Run every run of ``sweep`` not yet in ``cache``; return the results in grid order."""
+def _store(result: dict[str, Any], target: pathlib.Path) -> None:
+    """Write one result into the cache atomically (a partial file, then a rename)."""
+    tmp = target.with_name(target.name + f".{os.getpid()}.partial")
+    tmp.write_text(json.dumps(result) + "\n", encoding="utf-8")
+    os.replace(tmp, target)
+
+
+def _checked(result: Any) -> dict[str, Any]:
+    """A worker's result, or ValueError if it is not one of this flycam version (a worker installed otherwise)."""
+    if not isinstance(result, dict) or result.get("version") != flycam_tools.__version__:
+        version = result.get("version") if isinstance(result, dict) else None
+        raise ValueError(f"the worker runs flycam {version}, this client {flycam_tools.__version__}")
+    return result
+
+
+def run_sweep(sweep: Sweep, *, cache: pathlib.Path, jobs: int | None = None, scheduler: str | None = None,
+              local: str = DEFAULT_LOCAL) -> list[dict[str, Any]]:
+    """Run every run of ``sweep`` not yet in ``cache``; return the results in grid order.
+
+    ``scheduler`` (``tcp://HOST:PORT``) sends the runs to a running Dask cluster; without it they run
+    on this machine, ``jobs`` processes (default: every core) of a process pool or a local Dask
+    cluster (``local``). Each result is written to the cache by this process as it comes back. A run
+    that raised (or whose workers died :data:`ALLOWED_FAILURES` times) is returned as
+    ``{"error": "<one line>"}`` and not cached. SweepError if the scheduler cannot be reached.
+    """
+    if local not in LOCAL_BACKENDS:
+        raise SweepError(f"local backend {local!r}: expected one of {', '.join(LOCAL_BACKENDS)}")
     cache.mkdir(parents=True, exist_ok=True)
     targets = [cache / f"{cache_key(scenario)}.json" for _, scenario in sweep.runs]
-    todo = [(scenario, target) for (_, scenario), target in zip(sweep.runs, targets, strict=True)
-            if not target.is_file()]
-    workers = max(1, jobs if jobs else (os.cpu_count() or 1))
-    print(f"{PROG}: {sweep.name}: {len(sweep.runs)} runs, {len(sweep.runs) - len(todo)} cached, "
-          f"{len(todo)} to run on {min(workers, max(len(todo), 1))} processes", file=sys.stderr)
-    if todo:
-        with _progress(len(todo)) as bar, ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_run_one, scenario.as_dict(), str(target)) for scenario, target in todo]
-            for future in as_completed(futures):
-                future.result()
-                bar.update(1)
-    return [json.loads(target.read_text(encoding="utf-8")) for target in targets]
-
+    todo = {target: scenario for (_, scenario), target in zip(sweep.runs, targets, strict=True)
+            if not target.is_file()}
+    head = f"{PROG}: {sweep.name}: {len(sweep.runs)} runs, {len(sweep.runs) - len(todo)} cached, {len(todo)} to run"
+    failed: dict[pathlib.Path, str] = {}
+    if not todo:
+        print(head, file=sys.stderr)
+    else:
+        with _backend(scheduler=scheduler, jobs=jobs, local=local, runs=len(todo)) as backend:
+            print(f"{head} on {backend.where}", file=sys.stderr)
+            if backend.dashboard:
+                print(f"{PROG}: Dask dashboard: {backend.dashboard}", file=sys.stderr)
+            futures = {backend.submit(scenario.as_dict(), f"flycam-run-{target.stem}"): target
+                       for target, scenario in todo.items()}
+            try:
+                with _progress(len(todo), backend.workers()) as bar:
+                    for future in backend.as_completed(list(futures)):
+                        try:
+                            _store(_checked(future.result()), futures[future])
+                        except Exception as err:  # any error of a run is that run's: recorded
+                            failed[futures[future]] = one_line(f"{type(err).__name__}: {err}")
+                        bar.update(1)
+            except BaseException:
+                backend.cancel(list(futures))
+                raise
+    return [{"error": failed[target]} if target in failed else json.loads(target.read_text(encoding="utf-8"))
+            for target in targets]
 
 def write_table(sweep: Sweep, results: Iterable[dict[str, Any]], out: pathlib.Path) -> None:
-    """One CSV row per run: the grid values, then the summary measures."""
+    """One CSV row per run: the grid values, the summary measures, then ``error`` (empty, or why the run failed)."""
     measures = [key for key in SUMMARY_KEYS if key not in sweep.axes]
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".partial")
     with tmp.open("w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle)
-        writer.writerow([*sweep.axes, *measures])
+        writer.writerow([*sweep.axes, *measures, ERROR_COLUMN])
         for (values, _), result in zip(sweep.runs, results, strict=True):
-            writer.writerow([*(values[a] for a in sweep.axes), *(result.get(m) for m in measures)])
+            writer.writerow([*(values[a] for a in sweep.axes), *(result.get(m) for m in measures),
+                             result.get(ERROR_COLUMN, "")])
     os.replace(tmp, out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = OneLineParser(prog=PROG, description="Run a grid of flycam scenarios (reference loop).")
+    parser = OneLineParser(prog=PROG, description="Run a grid of flycam scenarios (reference loop), on this "
+                                                  "machine or on a Dask cluster.")
     parser.add_argument("sweep", help="sweep YAML file, or the name of a shipped sweep (flycam_tools/sweeps/)")
     parser.add_argument("--cache", type=pathlib.Path, default=DEFAULT_CACHE, help=f"result cache ({DEFAULT_CACHE})")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="table CSV (default: CACHE/../NAME.csv)")
-    parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: all CPU cores)")
+    add_cluster_arguments(parser)
     parser.add_argument("--dry-run", action="store_true", help="only list the runs and what is cached")
     args = parser.parse_args(argv)
     try:
         sweep = load_sweep(args.sweep)
+        options = cluster_options(args)
         if args.dry_run:
             for values, scenario in sweep.runs:
                 cached = (args.cache / f"{cache_key(scenario)}.json").is_file()
                 print(f"{'cached ' if cached else 'to run '} {values}")
             return 0
-        results = run_sweep(sweep, cache=args.cache, jobs=args.jobs)
+        results = run_sweep(sweep, cache=args.cache, **options)
         out = args.out if args.out is not None else args.cache.parent / f"{sweep.name}.csv"
         write_table(sweep, results, out)
     except FlycamError as err:
@@ -189,7 +392,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; finished runs are cached", file=sys.stderr)
         return 130
+    failed = [result[ERROR_COLUMN] for result in results if ERROR_COLUMN in result]
     print(f"{PROG}: {sweep.name}: table {out}")
+    if failed:
+        print(f"{PROG}: {sweep.name}: {len(failed)} of {len(results)} runs failed (not cached; their rows' "
+              f"{ERROR_COLUMN} column), first: {failed[0]}", file=sys.stderr)
+        return 1
     return 0
 
 
