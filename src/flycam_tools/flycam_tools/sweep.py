@@ -223,9 +223,12 @@ def _cancel_all(futures: list[Any]) -> None:
 @contextlib.contextmanager
 def _pool(workers: int) -> Iterator[_Backend]:
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        yield _Backend(submit=lambda values, _key: pool.submit(run_result, values), as_completed=as_completed,
-                       workers=lambda: workers, where=f"{workers} processes",
-                       cancel=_cancel_all)
+        try:
+            yield _Backend(submit=lambda values, _key: pool.submit(run_result, values), as_completed=as_completed,
+                           workers=lambda: workers, where=f"{workers} processes", cancel=_cancel_all)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)  # Ctrl-C: no new run starts
+            raise
 
 
 @contextlib.contextmanager
