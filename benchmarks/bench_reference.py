@@ -11,7 +11,8 @@ controller), interleaved so that both see the same machine load; both give the s
 bit for bit. ``--scaling``: for each world (kinematic, pybullet) and camera mode, N = 6, 12, 24, 48:
 the CPU time of the process (``time.process_time``, so other load on the machine matters less) per
 drone-step, split into the world's ``sense`` (images or ideal detector, sensors), its ``apply``
-(flying the goals) and the rest (the N agent schedulers and the loop carrying their shares). Not a
+(flying the goals) and the rest (the N agent schedulers and the loop carrying their shares); the
+world's construction and close are left out. Not a
 test: it prints figures, it asserts nothing.
 """
 
@@ -35,11 +36,16 @@ WORLDS = ("kinematic", "pybullet")
 
 
 def cpu_split(backend: str, camera: str, n: int, steps: int) -> dict[str, float]:
-    """CPU [s] of one reference run (LT): total, in the world's sense and apply, and the rest."""
-    spent = {"sense": 0.0, "apply": 0.0}
+    """CPU [s] of one reference run (LT), world construction and close left out: in the world's sense and
+    apply, the rest (agents + loop), and their total."""
+    spent = {"sense": 0.0, "apply": 0.0, "close": 0.0}
+    setup = 0.0
 
     def timed_world(*args: Any, **kwargs: Any) -> Any:
+        nonlocal setup
+        start = time.process_time()
         world = make_world(*args, **kwargs)
+        setup = time.process_time() - start
         for name in spent:
             inner = getattr(world, name)
 
@@ -58,7 +64,7 @@ def cpu_split(backend: str, camera: str, n: int, steps: int) -> dict[str, float]
     try:
         start = time.process_time()
         run_reference(scenario, backend=backend)
-        total = time.process_time() - start
+        total = time.process_time() - start - setup - spent["close"]
     finally:
         reference.make_world = make_world
     return {"total": total, **spent, "agents+loop": total - spent["sense"] - spent["apply"]}

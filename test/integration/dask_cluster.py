@@ -3,9 +3,12 @@
 Every process is started by :class:`~test.integration.netns.NetnsProcesses` (its own session and log
 file; in a network namespace when one is given, else in this one) as::
 
-    python -m distributed.cli.dask_scheduler --host HOST --port PORT --no-dashboard
+    python -m distributed.cli.dask_scheduler --host HOST --port PORT --no-dashboard --dashboard-address HOST:0
     python -m distributed.cli.dask_worker tcp://HOST:PORT --nworkers 1 --nthreads 1 --host WORKER_HOST \
-        --no-dashboard --no-nanny
+        --no-dashboard --dashboard-address WORKER_HOST:0 --no-nanny
+
+``--dashboard-address``: with ``--no-dashboard`` alone the scheduler and the workers still serve HTTP
+(health, metrics) on 0.0.0.0; with it every socket they listen on is on their host address.
 
 ``--no-nanny``: the worker is the process itself, so killing its PID kills the worker (a nanny would
 start a new one). Readiness is waited for on facts: the scheduler's log line ``Scheduler at:`` and
@@ -49,6 +52,10 @@ class Cluster:
     worker_pids: dict[str, int]
     scheduler_log: pathlib.Path
 
+    def pids(self) -> list[int]:
+        """PIDs of the scheduler and the workers."""
+        return [proc.pid for proc in self.procs.procs.values()]
+
     def registered(self) -> int:
         """How many ``Register worker`` lines the scheduler has logged."""
         return self.scheduler_log.read_text(errors="replace").count(REGISTERED)
@@ -80,7 +87,7 @@ def dask_cluster(logs: pathlib.Path, *, n_workers: int = 2, host: str = LOOPBACK
     try:
         procs.start("scheduler", scheduler_ns,
                     [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", host,
-                     "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
+                     "--port", address.rsplit(":", 1)[1], "--no-dashboard", "--dashboard-address", f"{host}:0"],
                     environment, logs / "scheduler.log")
         procs.wait_for_line("scheduler", "Scheduler at:", START_TIMEOUT_S)
         cluster = Cluster(address=address, procs=procs, worker_pids={}, scheduler_log=logs / "scheduler.log")
@@ -88,8 +95,8 @@ def dask_cluster(logs: pathlib.Path, *, n_workers: int = 2, host: str = LOOPBACK
             name = f"worker-{i}"
             cluster.worker_pids[name] = procs.start(
                 name, ns, [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1",
-                           "--nthreads", "1", "--host", worker_host, "--no-dashboard", "--no-nanny",
-                           "--name", name],
+                           "--nthreads", "1", "--host", worker_host, "--no-dashboard", "--dashboard-address",
+                           f"{worker_host}:0", "--no-nanny", "--name", name],
                 environment, logs / f"{name}.log")
         _wait_registered(cluster, len(hosts))
         yield cluster

@@ -23,6 +23,7 @@ import threading
 import time
 from collections.abc import Iterator, Mapping
 
+import psutil
 import pytest
 
 from .dask_cluster import LOOPBACK, Cluster, dask_cluster, free_port
@@ -94,6 +95,9 @@ def cluster(tmp_path: pathlib.Path) -> Iterator[Cluster]:
 
 def test_cluster_gives_the_local_table(tmp_path: pathlib.Path, cluster: Cluster,
                                        local_run: tuple[str, dict[str, bytes]]) -> None:
+    listening = [(pid, c.laddr.ip) for pid in cluster.pids()
+                 for c in psutil.Process(pid).net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+    assert len(listening) >= 3 and all(ip == LOOPBACK for _, ip in listening), listening  # nothing but loopback
     folder = _folder(tmp_path, "cluster")
     result = _sweep(folder, "--scheduler", cluster.address)
     assert result.returncode == 0, result.stderr

@@ -35,7 +35,6 @@ import contextlib
 import csv
 import dataclasses
 import hashlib
-import importlib.util
 import itertools
 import json
 import logging
@@ -43,6 +42,7 @@ import os
 import pathlib
 import re
 import sys
+import urllib.request
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from importlib import resources
@@ -90,6 +90,9 @@ ALLOWED_FAILURES = 3
 hand has its own, default 3). A run that raises is not re-run: it would raise again."""
 ADDRESS_PATTERN = re.compile(r"(?:(?P<protocol>tcp|tls)://)?(?P<host>\[[0-9A-Fa-f:]+\]|[A-Za-z0-9._-]+):(?P<port>[0-9]{1,5})")
 MAX_PORT = 65536
+DASHBOARD_PROBE_S = 2.0
+"""How long the client waits for the scheduler's dashboard page [s] before it prints no link."""
+HTTP_OK = 200
 ERROR_COLUMN = "error"
 
 
@@ -274,14 +277,21 @@ def _dask(scheduler: str | None, workers: int) -> Iterator[_Backend]:
 
         where = (f"a local Dask cluster of {count()} workers" if cluster is not None
                  else f"the Dask cluster at {scheduler} ({count()} workers)")
-        # the scheduler's HTTP server always runs; its dashboard pages need bokeh (not a flycam dependency)
-        served = bool(client.scheduler_info().get("services", {}).get("dashboard"))
-        link = client.dashboard_link if served and (cluster is None or importlib.util.find_spec("bokeh")) else None
+        link = client.dashboard_link if client.scheduler_info().get("services", {}).get("dashboard") else None
         yield _Backend(
             submit=lambda values, key: client.submit(run_result, values, key=key, pure=False, retries=0),
             as_completed=lambda futures: distributed.as_completed(futures, loop=client.loop),
-            workers=count, where=where, dashboard=link,
+            workers=count, where=where, dashboard=link if link is not None and _serves(link) else None,
             cancel=lambda futures: client.cancel(futures))
+
+
+def _serves(link: str) -> bool:
+    """Whether the scheduler's dashboard page answers: its HTTP server always runs, the pages need bokeh."""
+    try:
+        with urllib.request.urlopen(link, timeout=DASHBOARD_PROBE_S) as response:
+            return int(response.status) == HTTP_OK
+    except (OSError, ValueError):
+        return False
 
 
 def _backend(*, scheduler: str | None, jobs: int | None, local: str, runs: int) -> contextlib.AbstractContextManager[
