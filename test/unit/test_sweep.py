@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 import pathlib
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -125,3 +128,43 @@ def test_bad_cluster_options_are_one_line(tmp_path: pathlib.Path, options: tuple
     assert result.returncode == 2
     assert len(result.stderr.splitlines()) == 1 and message in result.stderr, result.stderr
     assert not (tmp_path / "cache").exists()
+
+
+MANY = """
+name: many
+scenario: lt
+set: {camera_mode: projection, steps: 60}
+grid:
+  n_cameras: [3, 4, 5, 6, 7, 8]
+  alpha: [0.02, 0.05, 0.1, 0.2]
+"""
+
+
+@pytest.mark.parametrize("local", ["pool", "dask"])
+def test_ctrl_c_keeps_the_cache_and_exits_130(tmp_path: pathlib.Path, local: str) -> None:
+    (tmp_path / "many.yaml").write_text(MANY)
+    cache = tmp_path / "cache"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flycam_tools.sweep", str(tmp_path / "many.yaml"), "--cache", str(cache),
+         "--jobs", "2", "--local", local], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        env={k: v for k, v in os.environ.items() if k != "FLYCAM_SCHEDULER"})
+    try:
+        deadline = time.monotonic() + 120
+        while not list(cache.glob("*.json")) and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends: the sweep and every process it started
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert err.splitlines()[-1] == "flycam-sweep: interrupted; finished runs are cached", err
+    stored = list(cache.glob("*.json"))
+    assert 1 <= len(stored) < 24
+    assert all(json.loads(path.read_text())["version"] for path in stored)  # whole results only
+    assert not list(cache.glob("*.partial"))
+    again = subprocess.run([sys.executable, "-m", "flycam_tools.sweep", str(tmp_path / "many.yaml"), "--cache",
+                            str(cache), "--dry-run"], capture_output=True, text=True, timeout=60, check=False)
+    assert again.stdout.count("cached ") == len(stored)

@@ -218,19 +218,18 @@ class _Backend:
     cancel: Callable[[list[Any]], None] = lambda futures: None
 
 
-def _cancel_all(futures: list[Any]) -> None:
-    for future in futures:
-        future.cancel()
-
-
 @contextlib.contextmanager
 def _pool(workers: int) -> Iterator[_Backend]:
     with ProcessPoolExecutor(max_workers=workers) as pool:
         try:
             yield _Backend(submit=lambda values, _key: pool.submit(run_result, values), as_completed=as_completed,
-                           workers=lambda: workers, where=f"{workers} processes", cancel=_cancel_all)
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)  # Ctrl-C: no new run starts
+                           workers=lambda: workers, where=f"{workers} processes")
+        except BaseException:  # Ctrl-C: the runs under way stop now and no other starts (the pool is broken)
+            # the pool's own processes, by PID (ProcessPoolExecutor.terminate_workers is Python 3.14+); cancelling
+            # the futures as well races with the pool's thread marking them broken (InvalidStateError in 3.11)
+            processes = list((getattr(pool, "_processes", None) or {}).values())
+            for process in processes:
+                process.terminate()
             raise
 
 
