@@ -79,7 +79,8 @@ DEFAULT_CACHE = pathlib.Path("runs") / "sweep-cache"
 SCHEDULER_ENV = "FLYCAM_SCHEDULER"
 LOCAL_BACKENDS = ("pool", "dask")
 DEFAULT_LOCAL = "pool"
-"""Without a scheduler: the process pool (measured against a local Dask cluster in docs/CLUSTER.md)."""
+"""Without a scheduler: the process pool (the local Dask cluster took 15 % more CPU for the same sweep:
+docs/PERFORMANCE.md, section 12)."""
 CONNECT_TIMEOUT_S = 5.0
 """How long the client tries to reach a scheduler [s] before the sweep stops with one line, exit 2."""
 WORKER_WAIT_S = 60.0
