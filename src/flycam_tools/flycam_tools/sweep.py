@@ -273,7 +273,7 @@ def _dask(scheduler: str | None, workers: int) -> Iterator[_Backend]:
             raise SweepError(f"no worker joined the Dask scheduler at {scheduler} within {WORKER_WAIT_S:g} s") from err
 
         def count() -> int:
-            return sum(int(w.get("nthreads", 1)) for w in client.scheduler_info()["workers"].values())
+            return sum(int(n) for n in client.nthreads().values())  # run slots: worker threads
 
         where = (f"a local Dask cluster of {count()} workers" if cluster is not None
                  else f"the Dask cluster at {scheduler} ({count()} workers)")
