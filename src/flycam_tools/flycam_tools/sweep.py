@@ -11,6 +11,9 @@ A sweep file (YAML)::
       n_cameras: [6, 8, 10, 12]
       heading_mode: [goal, velocity, hold]
 
+``grid`` may also be a list of such mappings: the runs of each, one after the other (an axis that a
+block does not name takes the scenario's value in that block's runs).
+
 Each run's result (its summary and per-step series) is stored in a cache directory under a key
 that hashes the full resolved scenario and the flycam version, written atomically. So an
 interrupted sweep resumes where it stopped and a finished one is not run again. The table
@@ -87,8 +90,10 @@ def load_sweep(path: str | os.PathLike[str]) -> Sweep:
     if unknown:
         raise SweepError(f"{file}: unknown sweep keys {unknown} (allowed: name, scenario, set, grid)")
     grid = document.get("grid") or {}
-    if not isinstance(grid, dict) or not grid or not all(isinstance(v, list) and v for v in grid.values()):
-        raise SweepError(f"{file}: 'grid' must map scenario keys to non-empty lists")
+    blocks = grid if isinstance(grid, list) else [grid]
+    if not blocks or not all(isinstance(b, dict) and b and all(isinstance(v, list) and v for v in b.values())
+                             for b in blocks):
+        raise SweepError(f"{file}: 'grid' must map scenario keys to non-empty lists (or be a list of such maps)")
     fixed = document.get("set") or {}
     if not isinstance(fixed, dict):
         raise SweepError(f"{file}: 'set' must be a mapping")
@@ -96,14 +101,17 @@ def load_sweep(path: str | os.PathLike[str]) -> Sweep:
         base = load_scenario(document.get("scenario"), overrides=fixed).as_dict()
     except ScenarioError as err:
         raise SweepError(f"{file}: {err}") from err
-    axes = tuple(grid)
+    axes = tuple(dict.fromkeys(axis for block in blocks for axis in block))
     runs = []
-    for combination in itertools.product(*(grid[axis] for axis in axes)):
-        values = dict(zip(axes, combination, strict=True))
-        try:
-            runs.append((values, from_mapping({**base, **values}, source=f"{file} run {values}")))
-        except ScenarioError as err:
-            raise SweepError(str(err)) from err
+    for block in blocks:
+        for combination in itertools.product(*block.values()):
+            values = dict(zip(block, combination, strict=True))
+            try:
+                scenario = from_mapping({**base, **values}, source=f"{file} run {values}")
+            except ScenarioError as err:
+                raise SweepError(str(err)) from err
+            resolved = scenario.as_dict()  # an axis another block has: this run's value of it
+            runs.append(({axis: values.get(axis, resolved[axis]) for axis in axes}, scenario))
     return Sweep(name=str(document.get("name", file.stem)), axes=axes, runs=tuple(runs))
 
 

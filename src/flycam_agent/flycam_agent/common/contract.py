@@ -49,6 +49,7 @@ __all__ = [
     "STABILISED_MOUNTS",
     "STEP_ACK_TOPIC",
     "TAKEOFF_YAWS",
+    "TRACKING_MODES",
     "TARGET_FRAME",
     "TF_STATIC_TOPIC",
     "TF_TOPIC",
@@ -88,6 +89,8 @@ GAIN_SCHEDULES = ("off", "drift")
 """Beyond the paper: Eq. 4 as published, or the multi-phase gain schedule."""
 LOST_STRATEGIES = ("off", "last_direction")
 """Beyond the paper: no push without a detection, or keep pushing where the target was last seen."""
+TRACKING_MODES = ("paper", "robust")
+"""The paper's Eq. 1-5 as published, or that plus the fixed robust extensions (flycam_agent/core/robust.py)."""
 WORLD_BACKENDS = ("pybullet", "kinematic")
 """World implementations a world node (or the reference loop) can host."""
 

@@ -24,6 +24,7 @@ from flycam_agent.common.contract import (
     LOST_STRATEGIES,
     MIN_RING_SIZE,
     TAKEOFF_YAWS,
+    TRACKING_MODES,
 )
 
 __all__ = ["BOUNDS", "Bound", "altitude_problem", "check", "gain_alpha_max_problem", "neighbours_problem", "problem"]
@@ -99,6 +100,7 @@ BOUNDS: dict[str, Bound] = {
     "takeoff_yaw": Bound(str, choices=TAKEOFF_YAWS),
     "gain_schedule": Bound(str, choices=GAIN_SCHEDULES),
     "lost_strategy": Bound(str, choices=LOST_STRATEGIES),
+    "tracking": Bound(str, choices=TRACKING_MODES),
     "image_size": Bound(int, low=1, unit="px"),
     "angle_of_view": Bound(float, low=0.0, high=math.pi, low_open=True, high_open=True, unit="rad"),
     "control_period": Bound(float, low=0.0, low_open=True, unit="s"),

@@ -110,6 +110,8 @@ class Scenario:
         blackout_start: first step of a forced loss of detections, >= 0.
         blackout_steps: length of the forced loss [steps], >= 0 (0 = none).
         blackout_agents: agents 1..M whose detections are forced lost; 0 = every agent.
+        tracking: "paper" (Eq. 1-5 as published) or "robust" (beyond the paper: the paper's
+            law plus one fixed set of extensions, flycam_agent/core/robust.py, docs/EXPERIMENTS.md).
     """
 
     n_cameras: int = 6
@@ -151,6 +153,7 @@ class Scenario:
     blackout_start: int = 0
     blackout_steps: int = 0
     blackout_agents: int = 0
+    tracking: str = "paper"
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):

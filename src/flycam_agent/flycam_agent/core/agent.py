@@ -50,6 +50,7 @@ from flycam_agent.core.formation import (
     velocity_heading,
 )
 from flycam_agent.core.noise import DetectionNoise, DetectionStatus, NoisyDetection
+from flycam_agent.core.robust import RobustTracking
 from flycam_agent.core.thrust import ThrustResult, VisionThrust, horizontal_unit
 
 __all__ = ["AgentConfig", "FlyingCamera", "GoalResult", "PredictResult", "StepPhase"]
@@ -85,6 +86,8 @@ class AgentConfig:
         blackout_start: first step of a forced loss of detections [step], >= 0.
         blackout_steps: length of the forced loss [steps], >= 0 (0 = none, the default).
         blackout_agents: agents 1..M whose detections are forced lost; 0 = every agent.
+        tracking: "paper" (Eq. 1-5 as published) or "robust" (beyond the paper: the paper's law plus
+            the fixed extensions of core/robust.py).
     """
 
     alpha: float = 0.05
@@ -106,6 +109,7 @@ class AgentConfig:
     blackout_start: int = 0
     blackout_steps: int = 0
     blackout_agents: int = 0
+    tracking: str = "paper"
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):  # the shared table of allowed values (common/params.py)
@@ -262,6 +266,7 @@ class FlyingCamera:
         self._lost = (
             LostTargetMemory(max_steps=config.lost_push_steps) if config.lost_strategy == "last_direction" else None
         )
+        self._robust = RobustTracking() if config.tracking == "robust" else None
         # an agent (re)joining a run in progress starts at the step it first sees, from its own velocity
         self._step = int(start_step)
         self._phase = StepPhase.PREDICT
@@ -396,6 +401,8 @@ class FlyingCamera:
         thrust = self._thrust.step(noisy, q, mounting, self._velocity)
         if self._schedule is not None or self._lost is not None:
             thrust = self._extended_velocity(noisy, thrust)
+        if self._robust is not None:
+            thrust = self._robust_velocity(noisy, thrust)
         self._predicted = thrust.velocity.copy()
         self._phase = StepPhase.CONSENSUS
         return PredictResult(
@@ -425,6 +432,13 @@ class FlyingCamera:
             else:
                 push = self._lost.push()
         velocity = self._velocity + alpha * push
+        velocity[2] = 0.0
+        return dataclasses.replace(thrust, velocity=velocity)
+
+    def _robust_velocity(self, noisy: NoisyDetection, thrust: ThrustResult) -> ThrustResult:
+        """v'_i(k) plus the increments of ``tracking: robust`` (core/robust.py)."""
+        assert self._robust is not None
+        velocity = thrust.velocity + self._robust.increment(noisy.detected, noisy.u, noisy.v, thrust.h_x, thrust.h_y)
         velocity[2] = 0.0
         return dataclasses.replace(thrust, velocity=velocity)
 

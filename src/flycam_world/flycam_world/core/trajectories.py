@@ -46,6 +46,7 @@ __all__ = [
     "build_reconstructed",
     "build_sinusoidal",
     "build_trajectory",
+    "filtered_noise",
     "heading_deviation_deg",
     "load_trajectory",
     "run_length",
@@ -216,7 +217,7 @@ _DESIGNS: dict[str, _Design] = {
 }
 
 
-def _filtered_noise(rng: np.random.Generator, n: int, kernel_std_steps: float) -> FloatArray:
+def filtered_noise(rng: np.random.Generator, n: int, kernel_std_steps: float) -> FloatArray:
     """Zero-mean, unit-std Gaussian noise of length n smoothed by a Gaussian kernel."""
     half = math.ceil(4.0 * kernel_std_steps)
     white = rng.standard_normal(n + 2 * half)
@@ -248,8 +249,8 @@ def build_reconstructed(name: str, height: float = 0.0, seed: int = RECONSTRUCTI
     heading_deg = np.zeros(n)
     for turn in design.turns:
         heading_deg += turn.delta_deg * 0.5 * (1.0 + np.tanh((t - turn.centre_s) / turn.width_s))
-    heading_noise = _filtered_noise(rng, n, kernel_steps)
-    speed_noise = _filtered_noise(rng, n, kernel_steps)
+    heading_noise = filtered_noise(rng, n, kernel_steps)
+    speed_noise = filtered_noise(rng, n, kernel_steps)
     heading_deg += design.heading_noise_std_deg * heading_noise
     heading_deg -= heading_deg[0]
     speed = 1.0 + design.speed_wave_amplitude * np.sin(2.0 * math.pi * t / design.speed_wave_period_s)
@@ -358,7 +359,7 @@ def _validate_time(path: Path, t: FloatArray) -> None:
 
 
 def load_trajectory(name_or_path: str | Path, height: float = 0.0) -> Trajectory:
-    """Load a known trajectory ("LT", "ST", "T1", "T2") or a CSV file.
+    """Load a known trajectory ("LT", "ST", "T1", "T2"), a generated path (core/generated.py) or a CSV file.
 
     Args:
         name_or_path: a known name, or the path of a CSV file (a ``Path``, or a string that
@@ -370,16 +371,20 @@ def load_trajectory(name_or_path: str | Path, height: float = 0.0) -> Trajectory
     """
     if not math.isfinite(height):
         raise ValueError(f"load_trajectory: height must be finite, got {height!r}")
+    from flycam_world.core.generated import GENERATED_PATHS, build_generated  # it imports this module
+
     if isinstance(name_or_path, Path):
         path, name = name_or_path, name_or_path.stem
+    elif name_or_path in GENERATED_PATHS:
+        return build_generated(name_or_path, height)
     elif name_or_path in KNOWN_TRAJECTORIES:
         path, name = trajectory_path(name_or_path), name_or_path
     elif name_or_path.lower().endswith(".csv") or "/" in name_or_path or "\\" in name_or_path:
         path, name = Path(name_or_path), Path(name_or_path).stem
     else:
         raise ValueError(
-            f"unknown trajectory {name_or_path!r}; known trajectories: {', '.join(KNOWN_TRAJECTORIES)} "
-            f"(or give the path of a .csv file)"
+            f"unknown trajectory {name_or_path!r}; known trajectories: {', '.join(KNOWN_TRAJECTORIES)}, "
+            f"generated: {', '.join(GENERATED_PATHS)} (or give the path of a .csv file)"
         )
     if not path.is_file():
         raise ValueError(f"trajectory file {path}: does not exist")
