@@ -534,6 +534,104 @@ def beyond_lost(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list
     return [_save(fig, out / "fig_beyond_lost.png")], _table(header, table)
 
 
+def longest_loss(ratio: Sequence[float]) -> int:
+    """The longest run of consecutive steps [steps] with a view lost (ratio below 1)."""
+    longest = run = 0
+    for value in ratio:
+        run = run + 1 if value < FULL_RATIO else 0
+        longest = max(longest, run)
+    return longest
+
+
+ROBUST_CASE_AXES = ("trajectory", "n_cameras", "start_speed", "steps", "noise_pn", "miss_pm", "share_loss",
+                    "image_loss", "camera_mode", "seed")
+"""The scenario keys that name a case of the robust-vs-paper comparison (everything but ``tracking``)."""
+
+
+def _case_label(scenario: Mapping[str, Any], defaults: Mapping[str, Any]) -> str:
+    parts = [str(scenario["trajectory"]), f"N={scenario['n_cameras']}"]
+    for key, short in (("start_speed", "v0"), ("steps", "steps"), ("noise_pn", "p_n"), ("miss_pm", "p_m"),
+                       ("share_loss", "share loss"), ("image_loss", "image loss"), ("camera_mode", ""),
+                       ("seed", "seed")):
+        if scenario[key] != defaults[key] and not (key == "camera_mode" and scenario[key] == "projection"):
+            parts.append(f"{short}={scenario[key]}" if short else str(scenario[key]))
+    return " ".join(parts)
+
+
+def robust_pairs(results: Mapping[str, Results]) -> list[tuple[str, dict[str, Any] | None, dict[str, Any]]]:
+    """(case label, paper result or None, robust result) for every robust run of the robust sweeps.
+
+    The paper's result of a case is the run with the same scenario and ``tracking: paper``, from any of the
+    loaded sweeps (robust_vs_paper holds its own; robust_loss and robust_rendered find theirs in the loss and
+    claim sweeps).
+    """
+    defaults = {f.name: f.default for f in dataclasses.fields(Scenario)}
+    defaults["steps"] = 0
+    key = lambda s: tuple(s.get(k, defaults[k]) for k in ROBUST_CASE_AXES)  # noqa: E731
+    paper: dict[tuple[Any, ...], dict[str, Any]] = {}
+    for res in results.values():
+        for _, result in res.rows:
+            scenario = result["scenario"]
+            if scenario.get("tracking", "paper") == "paper" and scenario.get("heading_mode", "goal") == "goal":
+                paper.setdefault(key(scenario), result)
+    out = []
+    for name in ("robust_vs_paper", "robust_rendered", "robust_loss"):
+        if name not in results:
+            continue
+        for _, result in results[name].rows:
+            scenario = result["scenario"]
+            if scenario.get("tracking") == "robust":
+                out.append((_case_label(scenario, defaults), paper.get(key(scenario)), result))
+    return out
+
+
+def robust_vs_paper(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Beyond (d): tracking robust vs paper, mean (bars) and min (markers) view ratio per case, and the table."""
+    from flycam_world.core.generated import HELDOUT_PATHS, TRAINING_PATHS
+
+    pairs = robust_pairs(results)
+    groups: dict[str, list[tuple[str, dict[str, Any] | None, dict[str, Any]]]] = {}
+    for label, paper, robust in pairs:
+        traj = str(robust["scenario"]["trajectory"])
+        group = ("held-out paths" if traj in HELDOUT_PATHS else "training paths" if traj in TRAINING_PATHS
+                 else "LT, ST, T1, T2")
+        groups.setdefault(group, []).append((label, paper, robust))
+    names = [g for g in ("LT, ST, T1, T2", "training paths", "held-out paths") if g in groups]
+    fig = Figure(figsize=(16, 3.6 * max(1, len(names))), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.atleast_1d(np.asarray(fig.subplots(max(1, len(names)), 1, squeeze=False))).ravel()
+    table = []
+    for ax, group in zip(axes, names, strict=False):
+        rows = groups[group]
+        xs = np.arange(len(rows))
+        for offset, which, colour in ((-0.2, 1, "tab:grey"), (0.2, 2, "tab:green")):
+            means = [np.nan if r[which] is None else r[which]["view_ratio_mean"] for r in rows]  # type: ignore[index]
+            mins = [np.nan if r[which] is None else r[which]["view_ratio_min"] for r in rows]  # type: ignore[index]
+            name = "paper" if which == 1 else "robust"
+            ax.bar(xs + offset, means, width=0.38, color=colour, label=f"{name}: mean")
+            ax.plot(xs + offset, mins, ls="none", marker="v", color="black", mfc=colour, ms=5, label=f"{name}: min")
+        ax.set_xticks(xs, [r[0] for r in rows], rotation=70, fontsize="x-small", ha="right")
+        ax.set_ylim(*RATIO_YLIM)
+        ax.set_ylabel("view ratio")
+        ax.grid(alpha=0.3, axis="y")
+        ax.set_title(group, fontsize="medium")
+        for label, paper, robust in rows:
+            p_mean = None if paper is None else paper["view_ratio_mean"]
+            table.append((group, label, p_mean, None if paper is None else paper["view_ratio_min"],
+                          None if paper is None else longest_loss(paper["series"]["view_ratio"]),
+                          robust["view_ratio_mean"], robust["view_ratio_min"],
+                          longest_loss(robust["series"]["view_ratio"]),
+                          None if p_mean is None else robust["view_ratio_mean"] - p_mean))
+    if names:
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize="small")
+    fig.suptitle("tracking: paper (grey) vs robust (green): mean (bars) and minimum (markers) view ratio per case, "
+                 "goal heading, locked mount")
+    header = ("set", "case", "paper mean", "paper min", "paper longest loss [steps]", "robust mean", "robust min",
+              "robust longest loss [steps]", "robust - paper (mean)")
+    return [_save(fig, out / "fig_robust_vs_paper.png")], _table(header, table)
+
+
 FigureMaker = Callable[[Mapping[str, Results], pathlib.Path], tuple[list[pathlib.Path], str]]
 
 FIGURES: dict[str, tuple[tuple[str, ...], FigureMaker]] = {
@@ -547,14 +645,18 @@ FIGURES: dict[str, tuple[tuple[str, ...], FigureMaker]] = {
     "beyond_schedule": (("beyond_schedule_short", "beyond_schedule_long", "fig9_speed_short", "fig9_speed_long"),
                         beyond_schedule),
     "beyond_lost": (("beyond_lost",), beyond_lost),
+    "robust_vs_paper": (("robust_vs_paper", "robust_rendered", "robust_loss", "loss_shares", "loss_images",
+                         "claim_lt_st", "t1_t2"), robust_vs_paper),
 }
 """Figure name -> (the shipped sweeps it reads, the function drawing it). A figure is drawn when its first
 sweep has results; the other sweeps add to it when they have."""
 
-OPTIONAL = frozenset({"claim_lt_st", "t1_t2"})
+OPTIONAL = frozenset({"claim_lt_st", "t1_t2", "robust_rendered", "robust_loss", "loss_shares", "loss_images"})
 """Sweeps a figure can do without (the rendered runs over the projection ones)."""
-CACHED_ONLY: frozenset[str] = frozenset()
-"""Sweeps only read from the cache, never run by flycam-figures (none: every sweep is part of ``make figures``)."""
+CACHED_ONLY: frozenset[str] = frozenset({"robust_vs_paper", "robust_rendered", "robust_loss", "loss_shares",
+                                         "loss_images"})
+"""Sweeps only read from the cache, never run by flycam-figures: the robust-mode comparison (its runs take longer
+than ``make figures``' budget allows; run them with ``flycam-sweep``, docs/EXPERIMENTS.md (d))."""
 
 
 def make_figures(
@@ -571,11 +673,14 @@ def make_figures(
     sections = []
     for name in names:
         sweeps, draw = FIGURES[name]
-        loaded = {s: load_results(s, index, cache=cache, run=run and s not in CACHED_ONLY, jobs=jobs)
-                  for s in sweeps}
-        if loaded[sweeps[0]] is None:  # the first sweep is the figure's own; the others may be partial or absent
+        first = load_results(sweeps[0], index, cache=cache, run=run and sweeps[0] not in CACHED_ONLY, jobs=jobs)
+        if first is None:  # the first sweep is the figure's own; the others may be partial or absent
             continue
-        available = {k: v for k, v in loaded.items() if v is not None}
+        available = {sweeps[0]: first}
+        for s in sweeps[1:]:
+            more = load_results(s, index, cache=cache, run=run and s not in CACHED_ONLY, jobs=jobs)
+            if more is not None:
+                available[s] = more
         paths, table = draw(available, out)
         written += paths
         sections.append(f"## {name}\n\nSweeps: {', '.join(sweeps)}\n\n{table}\n")

@@ -438,7 +438,9 @@ class FlyingCamera:
     def _robust_velocity(self, noisy: NoisyDetection, thrust: ThrustResult) -> ThrustResult:
         """v'_i(k) plus the increments of ``tracking: robust`` (core/robust.py)."""
         assert self._robust is not None
-        velocity = thrust.velocity + self._robust.increment(noisy.detected, noisy.u, noisy.v, thrust.h_x, thrust.h_y)
+        push = thrust.velocity - self._velocity  # Eq. 4's alpha * push (and the other options')
+        velocity = (self._velocity + self._robust.push_scale * push
+                    + self._robust.increment(noisy.detected, noisy.u, noisy.v, thrust.h_x, thrust.h_y))
         velocity[2] = 0.0
         return dataclasses.replace(thrust, velocity=velocity)
 

@@ -46,6 +46,7 @@ from flycam_agent.common.geometry import FloatArray
 
 __all__ = [
     "CENTRE_GAIN",
+    "PUSH_SCALE",
     "RATE_GAIN",
     "RobustTracking",
     "centre_return",
@@ -58,6 +59,9 @@ CENTRE_GAIN = 0.004
 
 RATE_GAIN = 0.1
 """Image-velocity feed-forward gain [m/s per px]: velocity increment per pixel of offset change."""
+
+PUSH_SCALE = 1.0
+"""Factor on the paper's Eq. 4 push alpha (a_x [da_x > 0] h_x + a_y [da_y > 0] h_y) in the robust mode."""
 
 
 def ground_offset(u: float, v: float, h_x: FloatArray, h_y: FloatArray) -> FloatArray:
@@ -90,12 +94,14 @@ class RobustTracking:
         rate_gain: gain of :func:`offset_rate_feedforward` [m/s per px], >= 0.
     """
 
-    def __init__(self, *, centre_gain: float = CENTRE_GAIN, rate_gain: float = RATE_GAIN) -> None:
-        for name, value in (("centre_gain", centre_gain), ("rate_gain", rate_gain)):
+    def __init__(self, *, centre_gain: float = CENTRE_GAIN, rate_gain: float = RATE_GAIN,
+                 push_scale: float = PUSH_SCALE) -> None:
+        for name, value in (("centre_gain", centre_gain), ("rate_gain", rate_gain), ("push_scale", push_scale)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"RobustTracking.{name} must be finite and >= 0, got {value!r}")
         self._centre_gain = float(centre_gain)
         self._rate_gain = float(rate_gain)
+        self.push_scale = float(push_scale)
         self._previous = np.zeros(3)  # the target starts at the image centre
 
     def increment(self, detected: bool, u: float, v: float, h_x: FloatArray, h_y: FloatArray) -> FloatArray:

@@ -9,15 +9,18 @@ ones (``trajectory: turn_r18``); :func:`flycam_world.core.trajectories.load_traj
 Seven families, each with one *training* member (the robust mode's parameters were chosen on these
 and on LT, ST, T1, T2) and one *held-out* member (never used to choose anything; reported apart):
 
-| family | training | held-out |
-|---|---|---|
-| constant-rate turn | ``turn_l12``: 2.5 m/s, 12 deg/s left for 20 s | ``turn_r18``: 3 m/s, 18 deg/s right for 20 s |
-| slow S-curve | ``s_slow24``: 50 deg sin(2 pi t / 24 s), 2.5 m/s | ``s_slow30``: 60 deg sin(2 pi t / 30 s), 2 m/s |
-| fast S-curve | ``s_fast6``: 35 deg sin(2 pi t / 6 s), 3 m/s | ``s_fast4``: 40 deg sin(2 pi t / 4 s), 2.5 m/s |
-| sharp corners | ``corners60``: +-60 deg corners every 7 s, 2.5 m/s | ``corners90``: 90 deg corners (L, L, R, R) every 8 s, 2 m/s |
-| stop-and-go | ``stopgo_a``: 3 m/s, two 3 s stops | ``stopgo_b``: 2.5 m/s, stops of 2 and 4 s, 45 deg turn while stopped |
-| speed ramp | ``ramp20``: 1 -> 4 m/s in 20 s, straight | ``ramp12``: 1 -> 4 m/s in 12 s, 20 deg heading drift |
-| random smooth | ``random1``: seed 1 | ``random2``: seed 2 |
+- constant-rate turn: ``turn_l12`` (2.5 m/s, 12 deg/s left for 20 s) | held-out ``turn_r18``
+  (3 m/s, 18 deg/s right for 20 s);
+- slow S-curve: ``s_slow24`` (50 deg sin(2 pi t / 24 s), 2.5 m/s) | ``s_slow30`` (60 deg, 30 s, 2 m/s);
+- fast S-curve: ``s_fast6`` (35 deg sin(2 pi t / 6 s), 3 m/s) | ``s_fast4`` (40 deg, 4 s, 2.5 m/s);
+- sharp corners: ``corners60`` (+-60/120 deg corners every 7 s, 2.5 m/s) | ``corners90`` (90 deg
+  corners L, L, R, R every 8 s, 2 m/s);
+- stop-and-go: ``stopgo_a`` (3 m/s, two 3 s stops) | ``stopgo_b`` (2.5 m/s, stops of 2 and 4 s, a
+  45 deg turn during the second);
+- speed ramp: ``ramp20`` (1 -> 4 m/s in 20 s, straight) | ``ramp12`` (1 -> 4 m/s in 12 s, 20 deg
+  heading drift);
+- random smooth: ``random1`` | ``random2`` (seeds 1 and 2: heading 35 deg std, speed 2.5 +- 0.5 m/s,
+  both smoothed over 1.5 s).
 
 Corners are blended over ``CORNER_BLEND_S`` (a tanh step), stops over ``STOP_BLEND_S``.
 
@@ -44,7 +47,7 @@ __all__ = [
 
 CORNER_BLEND_S = 0.5
 """Half-width [s] of the tanh heading step of a sharp corner."""
-STOP_BLEND_S = 0.75
+STOP_BLEND_S = 0.5
 """Half-width [s] of the tanh speed step of a stop or a start."""
 RANDOM_SEED_BASE = 20240618
 """Base of the random paths' generator seeds: ``default_rng([RANDOM_SEED_BASE, seed])``."""
@@ -52,7 +55,9 @@ RANDOM_SEED_BASE = 20240618
 Profile = Callable[[FloatArray], FloatArray]
 
 
-def build_path(name: str, duration_s: float, heading_deg: Profile, speed_m_s: Profile, height: float = 0.0) -> Trajectory:
+def build_path(
+    name: str, duration_s: float, heading_deg: Profile, speed_m_s: Profile, height: float = 0.0
+) -> Trajectory:
     """Integrate a heading profile [deg, ENU] and a speed profile [m/s] from the origin (trapezoid rule).
 
     Args:
