@@ -50,7 +50,7 @@ from flycam_agent.core.formation import (
     velocity_heading,
 )
 from flycam_agent.core.noise import DetectionNoise, DetectionStatus, NoisyDetection
-from flycam_agent.core.robust import RobustTracking
+from flycam_agent.core.robust import RobustTracking, self_weighted_consensus
 from flycam_agent.core.thrust import ThrustResult, VisionThrust, horizontal_unit
 
 __all__ = ["AgentConfig", "FlyingCamera", "GoalResult", "PredictResult", "StepPhase"]
@@ -438,9 +438,7 @@ class FlyingCamera:
     def _robust_velocity(self, noisy: NoisyDetection, thrust: ThrustResult) -> ThrustResult:
         """v'_i(k) plus the increments of ``tracking: robust`` (core/robust.py)."""
         assert self._robust is not None
-        push = thrust.velocity - self._velocity  # Eq. 4's alpha * push (and the other options')
-        velocity = (self._velocity + self._robust.push_scale * push
-                    + self._robust.increment(noisy.detected, noisy.u, noisy.v, thrust.h_x, thrust.h_y))
+        velocity = thrust.velocity + self._robust.increment(noisy.detected, noisy.u, noisy.v, thrust.h_x, thrust.h_y)
         velocity[2] = 0.0
         return dataclasses.replace(thrust, velocity=velocity)
 
@@ -470,7 +468,10 @@ class FlyingCamera:
         values = self._vectors(predicted, "predicted")
         assert self._predicted is not None
         ordered = [values[j] for j in self._neighbour_ids if j in values]
-        result = consensus_velocity(ordered, self._predicted)
+        if self._robust is not None and ordered:
+            result = self_weighted_consensus(ordered, self._predicted, self._robust.self_weight)
+        else:
+            result = consensus_velocity(ordered, self._predicted)
         self._consensus = result.copy()
         self._phase = StepPhase.DECIDE
         return result

@@ -46,22 +46,23 @@ from flycam_agent.common.geometry import FloatArray
 
 __all__ = [
     "CENTRE_GAIN",
-    "PUSH_SCALE",
     "RATE_GAIN",
+    "SELF_WEIGHT",
     "RobustTracking",
     "centre_return",
     "ground_offset",
     "offset_rate_feedforward",
+    "self_weighted_consensus",
 ]
 
-CENTRE_GAIN = 0.004
+CENTRE_GAIN = 0.01
 """Integral (centre-return) gain [m/s per step per px]: velocity increment per step per pixel of offset."""
 
-RATE_GAIN = 0.1
+RATE_GAIN = 0.15
 """Image-velocity feed-forward gain [m/s per px]: velocity increment per pixel of offset change."""
 
-PUSH_SCALE = 1.0
-"""Factor on the paper's Eq. 4 push alpha (a_x [da_x > 0] h_x + a_y [da_y > 0] h_y) in the robust mode."""
+SELF_WEIGHT = 1.0
+"""Eq. 5 with the agent's own v'_i(k) in the mean: its weight against each neighbour's (0 = the paper's Eq. 5)."""
 
 
 def ground_offset(u: float, v: float, h_x: FloatArray, h_y: FloatArray) -> FloatArray:
@@ -86,6 +87,20 @@ def offset_rate_feedforward(offset: FloatArray, previous: FloatArray, gain: floa
     return np.asarray(gain * (np.asarray(offset, dtype=float) - np.asarray(previous, dtype=float)), dtype=float)
 
 
+def self_weighted_consensus(neighbours: list[FloatArray], own: FloatArray, self_weight: float) -> FloatArray:
+    """Eq. 5 with the agent's own v'_i(k): (self_weight v'_i + sum_j v'_j) / (self_weight + |D_i|) [m/s, ENU].
+
+    Args:
+        neighbours: the v'_j(k) [m/s, ENU] received (at least one).
+        own: v'_i(k) [m/s, ENU].
+        self_weight: weight of ``own`` against each neighbour's (0 gives the paper's Eq. 5), >= 0.
+    """
+    total = self_weight * np.asarray(own, dtype=float) + np.sum(np.asarray(neighbours, dtype=float), axis=0)
+    out = np.asarray(total / (self_weight + len(neighbours)), dtype=float)
+    out[2] = 0.0
+    return out
+
+
 class RobustTracking:
     """The robust mode's state of one agent: the last detected ground offset.
 
@@ -95,13 +110,13 @@ class RobustTracking:
     """
 
     def __init__(self, *, centre_gain: float = CENTRE_GAIN, rate_gain: float = RATE_GAIN,
-                 push_scale: float = PUSH_SCALE) -> None:
-        for name, value in (("centre_gain", centre_gain), ("rate_gain", rate_gain), ("push_scale", push_scale)):
+                 self_weight: float = SELF_WEIGHT) -> None:
+        for name, value in (("centre_gain", centre_gain), ("rate_gain", rate_gain), ("self_weight", self_weight)):
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"RobustTracking.{name} must be finite and >= 0, got {value!r}")
         self._centre_gain = float(centre_gain)
         self._rate_gain = float(rate_gain)
-        self.push_scale = float(push_scale)
+        self.self_weight = float(self_weight)
         self._previous = np.zeros(3)  # the target starts at the image centre
 
     def increment(self, detected: bool, u: float, v: float, h_x: FloatArray, h_y: FloatArray) -> FloatArray:
