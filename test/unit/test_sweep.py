@@ -40,6 +40,34 @@ def test_grid_and_keys(tmp_path: pathlib.Path) -> None:
     assert all(scenario.steps == 15 and scenario.camera_mode == "projection" for _, scenario in sweep.runs)
 
 
+def test_a_list_of_grids_is_their_union_and_fills_missing_axes(tmp_path: pathlib.Path) -> None:
+    (tmp_path / "blocks.yaml").write_text("""
+name: blocks
+scenario: lt
+set: {camera_mode: projection, steps: 15}
+grid:
+  - {n_cameras: [3, 4]}
+  - {trajectory: [ST], seed: [2]}
+""")
+    sweep = load_sweep(tmp_path / "blocks.yaml")
+    assert sweep.axes == ("n_cameras", "trajectory", "seed")
+    assert [values for values, _ in sweep.runs] == [
+        {"n_cameras": 3, "trajectory": "LT", "seed": 0}, {"n_cameras": 4, "trajectory": "LT", "seed": 0},
+        {"n_cameras": 6, "trajectory": "ST", "seed": 2}]
+    assert [s.trajectory for _, s in sweep.runs] == ["LT", "LT", "ST"]
+    (tmp_path / "bad.yaml").write_text("grid: [{n_cameras: [3]}, {}]\n")
+    with pytest.raises(SweepError, match="list of such maps"):
+        load_sweep(tmp_path / "bad.yaml")
+
+
+def test_the_shipped_robust_sweeps_load() -> None:
+    for name in ("robust_vs_paper", "robust_loss", "robust_rendered"):
+        sweep = load_sweep(name)
+        assert sweep.runs and all(s.tracking in ("paper", "robust") for _, s in sweep.runs)
+    pairs = load_sweep("robust_vs_paper").runs
+    assert sum(s.tracking == "robust" for _, s in pairs) == sum(s.tracking == "paper" for _, s in pairs)
+
+
 def test_cache_resume_and_no_rerun(tmp_path: pathlib.Path) -> None:
     (tmp_path / "tiny.yaml").write_text(TINY)
     first = _sweep(tmp_path)

@@ -1,37 +1,46 @@
-"""``tracking: robust``: one fixed set of extensions of the paper's Eq. 4, for one agent (docs/EXPERIMENTS.md).
+"""``tracking: robust``: one fixed set of extensions of the paper's Eq. 4-5, for one agent (docs/EXPERIMENTS.md (d)).
 
-The paper's push (Eq. 3-4) acts only while |a| grows. Measured failure mechanisms (docs/EXPERIMENTS.md,
-"Beyond the paper (d)"):
+The paper's push (Eq. 3-4) acts only while |a| grows. The failure mechanisms it answers, measured
+(pybullet, projection camera; before -> after are in docs/EXPERIMENTS.md, "Beyond the paper (d)"):
 
 1. **Offset creep.** Once the target sits still off the image centre (|a| constant), nothing pushes it
    back: on T2 N = 10 the median offset grows from 3 px to 28 px while the ratio is still 1.0, and the
-   next curve takes the target out of the image.
-2. **No braking.** The push accelerates the formation while the offset grows and stops when it shrinks,
-   so nothing slows the formation down when it has caught up: the formation speed swings between 0.9
-   and 4.1 m/s around the target's 2.2-2.8 m/s (T2), and a growing gain (``gain_schedule: drift``)
-   overshoots more.
-3. **Lag in long turns.** The velocity follows a turning target only through new pushes; in a
-   sustained turn the target drifts off centre until the push catches up.
+   second curve takes the target out of every image for good (mean 0.59).
+2. **No braking.** The push accelerates the formation while the offset grows and stops when it shrinks;
+   nothing slows the formation once it has caught up, so its speed swings around the target's (T2:
+   0.9-4.1 m/s around 2.2-2.8 m/s) and a growing gain (``gain_schedule: drift``) overshoots more.
+3. **Lag in long turns.** A turning target keeps drifting off centre until new pushes turn the
+   velocity: a constant 12 deg/s turn loses views with the paper's law.
+4. **Noise piling up in the consensus** (found on the way, with 1 and 2 answered): Eq. 5 averages the
+   neighbours only; on a ring with an even N that average has an eigenvalue -1 (the alternating mode
+   v_i = -v_(i+1)), which nothing damps. A term fed with a noisy offset every step drives that mode
+   like a random walk: with the two terms below and the paper's Eq. 5, T1 N = 6 at p_n = 0.1 flies
+   apart (view ratio mean 0.02, formation speed error 60 m/s rms).
 
-The robust mode keeps Eq. 4 and adds, per step, to v'_i(k) (all from the agent's own image; no
+The robust mode keeps Eq. 1-4 and adds, to v'_i(k) of each step, from the agent's own image only (no
 ground truth, no global position):
 
 - :func:`centre_return`: ``CENTRE_GAIN * g(k)``, an integral action on the image offset: a velocity
-  increment along the offset's ground direction that acts as long as the target is off centre
-  (answers 1 and, with the integral's memory of the turn, 3).
-- :func:`offset_rate_feedforward`: ``RATE_GAIN * (g(k) - g(k_prev))``, the target's image velocity
-  fed forward: its increments telescope, so its contribution to the velocity is proportional to the
-  offset itself (a proportional term, the damping of the integral loop) and its noise never
-  accumulates. It brakes when the offset shrinks (answers 2).
+  increment along the offset's ground direction for as long as the target is off centre (answers 1,
+  and 3: the integral keeps the velocity turning with a turning target).
+- :func:`offset_rate_feedforward`: ``RATE_GAIN * (g(k) - g(k_prev))``, the target's image velocity fed
+  forward. Its increments telescope: their sum is RATE_GAIN * g(k), a proportional term, the damping of
+  the integral loop, which brakes the formation when the offset shrinks (answers 2); its noise does
+  not pile up in the formation's mean velocity.
 
-with g = u h_x + v h_y [px along ENU ground directions] (:func:`ground_offset`), (u, v) the detected
-target position [px, centred image coordinates] and h_x, h_y the ground directions of the image axes
-(Eq. 4's). Without a detection both terms are zero and the last offset is kept, so the next detection's
-rate term is measured against it.
+and, for Eq. 5, :func:`self_weighted_consensus`: the agent's own v'_i(k) joins the mean with weight
+``SELF_WEIGHT`` (1: the plain mean over i and its neighbours). Every mode of the ring but the common one
+then decays (eigenvalues (1 + 2 cos theta) / 3 in [-1/3, 1]) (answers 4).
 
-Linearised (g ~ e / s, s ~ 0.12-0.21 m/px the ground size of a pixel, e the target's offset from the
-camera's aim point on the ground [m]), the formation velocity obeys
-e'' + (RATE_GAIN / s) e' + (CENTRE_GAIN / (s dk)) e = target acceleration: a damped second-order loop.
+g = u h_x + v h_y [px along ENU ground directions] (:func:`ground_offset`), (u, v) the detected
+target position [px, centred image coordinates, u right, v down] and h_x, h_y the ground directions
+of the image axes (Eq. 4's). Without a detection both terms are zero and the last offset is kept, so
+the next detection's rate term is measured against it.
+
+Linearised (g ~ e / s, s ~ 0.12-0.21 m/px the ground size of a pixel at 18 m, e [m] the target's offset
+from the camera's aim point on the ground), the formation's mean velocity obeys
+e'' + (RATE_GAIN / s) e' + (CENTRE_GAIN / (s dk)) e = the target's acceleration: a damped second-order
+loop (natural frequency ~1.3 rad/s, damping ratio ~0.4 at s = 0.15 m/px), on top of the paper's push.
 
 Pure numpy: no rclpy, no message types.
 """
