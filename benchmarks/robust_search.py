@@ -33,16 +33,9 @@ def _init(gains: dict[str, float]) -> None:
     robust.RobustTracking.__init__.__kwdefaults__ = defaults
 
 
-def _longest_loss(ratio: np.ndarray) -> int:
-    longest = run = 0
-    for value in ratio:
-        run = run + 1 if value < 1.0 else 0
-        longest = max(longest, run)
-    return longest
-
-
 def run_case(case: str, tracking: str, extra: dict[str, Any], backend: str, lag: float) -> dict[str, Any]:
     from flycam_agent.common.scenario import load_scenario
+    from flycam_tools.figures import longest_loss
     from flycam_tools.metrics import formation_speed, view_ratio
     from flycam_tools.reference import run_reference
 
@@ -60,7 +53,7 @@ def run_case(case: str, tracking: str, extra: dict[str, Any], backend: str, lag:
     offset = np.hypot(uv[..., 0], uv[..., 1])
     drones, target = formation_speed(arrays.ground_truth_series())
     return {"case": case, "mean": round(float(ratio.mean()), 3), "min": round(float(ratio.min()), 3),
-            "longest_loss": _longest_loss(ratio),
+            "longest_loss": longest_loss(ratio),
             "median_offset_px": round(float(np.nanmedian(offset)), 1) if np.any(np.isfinite(offset)) else None,
             "p95_offset_px": round(float(np.nanpercentile(offset, 95)), 1) if np.any(np.isfinite(offset)) else None,
             "speed_err_rms": round(float(np.sqrt(np.mean((drones - target) ** 2))), 2),

@@ -31,6 +31,8 @@ CASES = [
     # fault injection: the same shares and images are lost in both (the draw depends on step and ids only)
     ("t1", 6, "projection", ["--mount", "rigid", "--set", "steps=150", "--set", "share_loss=0.2",
                              "--set", "image_loss=0.1"]),
+    # tracking: robust (its Eq. 5 takes the agent's own share too), with detection noise
+    ("t2", 6, "projection", ["--set", "steps=100", "--set", "tracking=robust", "--set", "noise_pn=0.05"]),
 ]
 
 
