@@ -575,28 +575,45 @@ def robust_pairs(results: Mapping[str, Results]) -> list[tuple[str, dict[str, An
             if scenario.get("tracking", "paper") == "paper" and scenario.get("heading_mode", "goal") == "goal":
                 paper.setdefault(key(scenario), result)
     out = []
+    listed: set[tuple[Any, ...]] = set()
     for name in ("robust_vs_paper", "robust_rendered", "robust_loss"):
         if name not in results:
             continue
         for _, result in results[name].rows:
             scenario = result["scenario"]
-            if scenario.get("tracking") == "robust":
+            if scenario.get("tracking") == "robust" and key(scenario) not in listed:  # a case two sweeps share
+                listed.add(key(scenario))
                 out.append((_case_label(scenario, defaults), paper.get(key(scenario)), result))
     return out
 
 
-def robust_vs_paper(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
-    """Beyond (d): tracking robust vs paper, mean (bars) and min (markers) view ratio per case, and the table."""
+ROBUST_GROUPS = ("LT, ST, T1, T2", "start speeds (Fig. 9)", "noise, misses, message loss", "rendered cameras",
+                 "training paths", "held-out paths")
+"""The panels of the robust-vs-paper figure, in order."""
+
+
+def _robust_group(scenario: Mapping[str, Any]) -> str:
     from flycam_world.core.generated import HELDOUT_PATHS, TRAINING_PATHS
 
-    pairs = robust_pairs(results)
+    if scenario["trajectory"] in HELDOUT_PATHS:
+        return ROBUST_GROUPS[5]
+    if scenario["trajectory"] in TRAINING_PATHS:
+        return ROBUST_GROUPS[4]
+    if scenario["camera_mode"] == "rendered":
+        return ROBUST_GROUPS[3]
+    if any(scenario[k] for k in ("noise_pn", "miss_pm", "share_loss", "image_loss")):
+        return ROBUST_GROUPS[2]
+    if scenario["start_speed"] != Scenario().start_speed:
+        return ROBUST_GROUPS[1]
+    return ROBUST_GROUPS[0]
+
+
+def robust_vs_paper(results: Mapping[str, Results], out: pathlib.Path) -> tuple[list[pathlib.Path], str]:
+    """Beyond (d): tracking robust vs paper, mean (bars) and min (markers) view ratio per case, and the table."""
     groups: dict[str, list[tuple[str, dict[str, Any] | None, dict[str, Any]]]] = {}
-    for label, paper, robust in pairs:
-        traj = str(robust["scenario"]["trajectory"])
-        group = ("held-out paths" if traj in HELDOUT_PATHS else "training paths" if traj in TRAINING_PATHS
-                 else "LT, ST, T1, T2")
-        groups.setdefault(group, []).append((label, paper, robust))
-    names = [g for g in ("LT, ST, T1, T2", "training paths", "held-out paths") if g in groups]
+    for label, paper, robust in robust_pairs(results):
+        groups.setdefault(_robust_group(robust["scenario"]), []).append((label, paper, robust))
+    names = [g for g in ROBUST_GROUPS if g in groups]
     fig = Figure(figsize=(16, 3.6 * max(1, len(names))), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     axes = np.atleast_1d(np.asarray(fig.subplots(max(1, len(names)), 1, squeeze=False))).ravel()
