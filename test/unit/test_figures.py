@@ -81,7 +81,7 @@ def test_make_figures_writes_every_png_and_the_tables(synthetic_cache: pathlib.P
     assert names == sorted([
         "fig4_ratio_t1_t2.png", "fig5_alpha.png", "fig6_tau.png", "fig7_noise.png", "fig9_speed.png",
         "fig_beyond_heading.png", "fig_beyond_schedule.png", "fig_beyond_schedule_speed.png", "fig_beyond_lost.png",
-        "fig_mount_heading.png",
+        "fig_mount_heading.png", "fig_robust_vs_paper.png",
     ])
     for path in paths:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -96,6 +96,15 @@ def test_make_figures_writes_every_png_and_the_tables(synthetic_cache: pathlib.P
     # the mount x heading table: one row per run (4 trajectories x 3 mounts x 3 headings)
     mounts = tables.split("## mount_heading")[1].split("## ")[0]
     assert sum(1 for line in mounts.splitlines() if line.startswith(("| LT", "| ST", "| T1", "| T2"))) == 36
+    # robust vs paper: one row per distinct robust case, each paired with its paper run (from any sweep)
+    robust = [line for line in tables.split("## robust_vs_paper")[1].splitlines() if line.startswith("| ")][1:]
+    cases = {(s.trajectory, s.n_cameras, s.steps, s.start_speed, s.noise_pn, s.miss_pm, s.share_loss, s.image_loss,
+              s.camera_mode, s.seed)
+             for name in ("robust_vs_paper", "robust_rendered", "robust_loss")
+             for _, s in load_sweep(sweep_file(name)).runs if s.tracking == "robust"}
+    assert len(robust) == len(cases)
+    assert all(line.split(" | ")[2] != "-" for line in robust)  # the paper's mean is there for every case
+    assert sum("held-out paths" in line for line in robust) == 14
 
 
 def test_missing_runs_are_skipped_without_running(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
