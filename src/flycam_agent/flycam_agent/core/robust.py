@@ -20,13 +20,16 @@ The paper's push (Eq. 3-4) acts only while |a| grows. The failure mechanisms it 
 The robust mode keeps Eq. 1-4 and adds, to v'_i(k) of each step, from the agent's own image only (no
 ground truth, no global position):
 
-- :func:`centre_return`: ``CENTRE_GAIN * g(k)``, an integral action on the image offset: a velocity
-  increment along the offset's ground direction for as long as the target is off centre (answers 1,
-  and 3: the integral keeps the velocity turning with a turning target).
 - :func:`offset_rate_feedforward`: ``RATE_GAIN * (g(k) - g(k_prev))``, the target's image velocity fed
-  forward. Its increments telescope: their sum is RATE_GAIN * g(k), a proportional term, the damping of
-  the integral loop, which brakes the formation when the offset shrinks (answers 2); its noise does
-  not pile up in the formation's mean velocity.
+  forward. Its increments telescope: their sum is RATE_GAIN * g(k), a term on the offset itself, which
+  centres the target and brakes the formation when the offset shrinks (answers 1 and 2: T2 N = 10,
+  first 1500 steps, median offset 12.5 -> 1.7 px); it is also the damping of the integral below
+  (without it the integral alone loses T2 N = 10: 0.29). Its noise does not pile up in the
+  formation's mean velocity.
+- :func:`centre_return`: ``CENTRE_GAIN * g(k)``, an integral action on the image offset: a velocity
+  increment along the offset's ground direction for as long as the target is off centre; it removes
+  the steady offset a sustained turn leaves to the rate term (answers 3: turn_l12 N = 6, median
+  offset 8.1 -> 1.8 px).
 
 and, for Eq. 5, :func:`self_weighted_consensus`: the agent's own v'_i(k) joins the mean with weight
 ``SELF_WEIGHT`` (1: the plain mean over i and its neighbours). Every mode of the ring but the common one
