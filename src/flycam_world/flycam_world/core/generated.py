@@ -35,7 +35,7 @@ from collections.abc import Callable
 import numpy as np
 
 from flycam_agent.common.geometry import FloatArray
-from flycam_world.core.trajectories import CONTROL_PERIOD_S, Trajectory, filtered_noise
+from flycam_world.core.trajectory_base import CONTROL_PERIOD_S, Trajectory, filtered_noise
 
 __all__ = [
     "GENERATED_PATHS",

@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from flycam_agent.common.geometry import FloatArray
+from flycam_world.core.generated import GENERATED_PATHS, build_generated
+from flycam_world.core.trajectory_base import CONTROL_PERIOD_S, Trajectory, filtered_noise
 
 __all__ = [
     "CONTROL_PERIOD_S",
@@ -54,8 +56,6 @@ __all__ = [
     "write_trajectory_csv",
 ]
 
-#: dk [s], one row per control step
-CONTROL_PERIOD_S = 0.04
 #: required CSV columns, in file order
 CSV_COLUMNS = ("t", "x", "y", "vx", "vy")
 KNOWN_TRAJECTORIES = ("LT", "ST", "T1", "T2")
@@ -101,44 +101,6 @@ TRAJECTORY_SPECS: dict[str, TrajectorySpec] = {
     "T1": TrajectorySpec(2000, (2.5, -0.24)),
     "T2": TrajectorySpec(4666, (2.15, 0.06)),
 }
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """A target trajectory sampled at the control steps.
-
-    Attributes:
-        name: "LT", "ST", "T1", "T2" or the file stem.
-        t: time [s], shape (n,), t[k] = k * dk.
-        position: target centre [m], world frame, shape (n, 3); z is the height of the
-            centre above the ground (constant).
-        velocity: target velocity [m/s], world frame, shape (n, 3); vz = 0.
-    """
-
-    name: str
-    t: FloatArray
-    position: FloatArray
-    velocity: FloatArray
-
-    @property
-    def steps(self) -> int:
-        """Number of control steps (rows - 1)."""
-        return int(self.t.shape[0]) - 1
-
-    @property
-    def duration(self) -> float:
-        """t[-1] [s]."""
-        return float(self.t[-1])
-
-    @property
-    def average_velocity(self) -> FloatArray:
-        """(position[-1] - position[0]) / duration [m/s], world frame, shape (3,)."""
-        return np.asarray((self.position[-1] - self.position[0]) / self.duration, dtype=float)
-
-    @property
-    def mean_velocity(self) -> FloatArray:
-        """Mean of the velocity samples [m/s], world frame, shape (3,)."""
-        return np.asarray(self.velocity.mean(axis=0), dtype=float)
 
 
 def heading_deviation_deg(trajectory: Trajectory) -> FloatArray:
@@ -215,18 +177,6 @@ _DESIGNS: dict[str, _Design] = {
         noise_filter_s=0.6,
     ),
 }
-
-
-def filtered_noise(rng: np.random.Generator, n: int, kernel_std_steps: float) -> FloatArray:
-    """Zero-mean, unit-std Gaussian noise of length n smoothed by a Gaussian kernel."""
-    half = math.ceil(4.0 * kernel_std_steps)
-    white = rng.standard_normal(n + 2 * half)
-    offsets = np.arange(-half, half + 1, dtype=float)
-    kernel = np.exp(-0.5 * (offsets / kernel_std_steps) ** 2)
-    kernel /= kernel.sum()
-    smooth = np.convolve(white, kernel, mode="valid")
-    smooth -= smooth.mean()
-    return np.asarray(smooth / smooth.std(), dtype=float)
 
 
 def build_reconstructed(name: str, height: float = 0.0, seed: int = RECONSTRUCTION_SEED) -> Trajectory:
@@ -371,8 +321,6 @@ def load_trajectory(name_or_path: str | Path, height: float = 0.0) -> Trajectory
     """
     if not math.isfinite(height):
         raise ValueError(f"load_trajectory: height must be finite, got {height!r}")
-    from flycam_world.core.generated import GENERATED_PATHS, build_generated  # it imports this module
-
     if isinstance(name_or_path, Path):
         path, name = name_or_path, name_or_path.stem
     elif name_or_path in GENERATED_PATHS:
