@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from flycam_agent.common.geometry import FloatArray
+from flycam_world.core.generated import GENERATED_PATHS, build_generated
+from flycam_world.core.trajectory_base import CONTROL_PERIOD_S, Trajectory, filtered_noise
 
 __all__ = [
     "CONTROL_PERIOD_S",
@@ -46,6 +48,7 @@ __all__ = [
     "build_reconstructed",
     "build_sinusoidal",
     "build_trajectory",
+    "filtered_noise",
     "heading_deviation_deg",
     "load_trajectory",
     "run_length",
@@ -53,8 +56,6 @@ __all__ = [
     "write_trajectory_csv",
 ]
 
-#: dk [s], one row per control step
-CONTROL_PERIOD_S = 0.04
 #: required CSV columns, in file order
 CSV_COLUMNS = ("t", "x", "y", "vx", "vy")
 KNOWN_TRAJECTORIES = ("LT", "ST", "T1", "T2")
@@ -100,44 +101,6 @@ TRAJECTORY_SPECS: dict[str, TrajectorySpec] = {
     "T1": TrajectorySpec(2000, (2.5, -0.24)),
     "T2": TrajectorySpec(4666, (2.15, 0.06)),
 }
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """A target trajectory sampled at the control steps.
-
-    Attributes:
-        name: "LT", "ST", "T1", "T2" or the file stem.
-        t: time [s], shape (n,), t[k] = k * dk.
-        position: target centre [m], world frame, shape (n, 3); z is the height of the
-            centre above the ground (constant).
-        velocity: target velocity [m/s], world frame, shape (n, 3); vz = 0.
-    """
-
-    name: str
-    t: FloatArray
-    position: FloatArray
-    velocity: FloatArray
-
-    @property
-    def steps(self) -> int:
-        """Number of control steps (rows - 1)."""
-        return int(self.t.shape[0]) - 1
-
-    @property
-    def duration(self) -> float:
-        """t[-1] [s]."""
-        return float(self.t[-1])
-
-    @property
-    def average_velocity(self) -> FloatArray:
-        """(position[-1] - position[0]) / duration [m/s], world frame, shape (3,)."""
-        return np.asarray((self.position[-1] - self.position[0]) / self.duration, dtype=float)
-
-    @property
-    def mean_velocity(self) -> FloatArray:
-        """Mean of the velocity samples [m/s], world frame, shape (3,)."""
-        return np.asarray(self.velocity.mean(axis=0), dtype=float)
 
 
 def heading_deviation_deg(trajectory: Trajectory) -> FloatArray:
@@ -216,18 +179,6 @@ _DESIGNS: dict[str, _Design] = {
 }
 
 
-def _filtered_noise(rng: np.random.Generator, n: int, kernel_std_steps: float) -> FloatArray:
-    """Zero-mean, unit-std Gaussian noise of length n smoothed by a Gaussian kernel."""
-    half = math.ceil(4.0 * kernel_std_steps)
-    white = rng.standard_normal(n + 2 * half)
-    offsets = np.arange(-half, half + 1, dtype=float)
-    kernel = np.exp(-0.5 * (offsets / kernel_std_steps) ** 2)
-    kernel /= kernel.sum()
-    smooth = np.convolve(white, kernel, mode="valid")
-    smooth -= smooth.mean()
-    return np.asarray(smooth / smooth.std(), dtype=float)
-
-
 def build_reconstructed(name: str, height: float = 0.0, seed: int = RECONSTRUCTION_SEED) -> Trajectory:
     """T1 or T2 rebuilt from the paper's description (SPEC 6), deterministic for a seed.
 
@@ -248,8 +199,8 @@ def build_reconstructed(name: str, height: float = 0.0, seed: int = RECONSTRUCTI
     heading_deg = np.zeros(n)
     for turn in design.turns:
         heading_deg += turn.delta_deg * 0.5 * (1.0 + np.tanh((t - turn.centre_s) / turn.width_s))
-    heading_noise = _filtered_noise(rng, n, kernel_steps)
-    speed_noise = _filtered_noise(rng, n, kernel_steps)
+    heading_noise = filtered_noise(rng, n, kernel_steps)
+    speed_noise = filtered_noise(rng, n, kernel_steps)
     heading_deg += design.heading_noise_std_deg * heading_noise
     heading_deg -= heading_deg[0]
     speed = 1.0 + design.speed_wave_amplitude * np.sin(2.0 * math.pi * t / design.speed_wave_period_s)
@@ -358,7 +309,7 @@ def _validate_time(path: Path, t: FloatArray) -> None:
 
 
 def load_trajectory(name_or_path: str | Path, height: float = 0.0) -> Trajectory:
-    """Load a known trajectory ("LT", "ST", "T1", "T2") or a CSV file.
+    """Load a known trajectory ("LT", "ST", "T1", "T2"), a generated path (core/generated.py) or a CSV file.
 
     Args:
         name_or_path: a known name, or the path of a CSV file (a ``Path``, or a string that
@@ -372,14 +323,16 @@ def load_trajectory(name_or_path: str | Path, height: float = 0.0) -> Trajectory
         raise ValueError(f"load_trajectory: height must be finite, got {height!r}")
     if isinstance(name_or_path, Path):
         path, name = name_or_path, name_or_path.stem
+    elif name_or_path in GENERATED_PATHS:
+        return build_generated(name_or_path, height)
     elif name_or_path in KNOWN_TRAJECTORIES:
         path, name = trajectory_path(name_or_path), name_or_path
     elif name_or_path.lower().endswith(".csv") or "/" in name_or_path or "\\" in name_or_path:
         path, name = Path(name_or_path), Path(name_or_path).stem
     else:
         raise ValueError(
-            f"unknown trajectory {name_or_path!r}; known trajectories: {', '.join(KNOWN_TRAJECTORIES)} "
-            f"(or give the path of a .csv file)"
+            f"unknown trajectory {name_or_path!r}; known trajectories: {', '.join(KNOWN_TRAJECTORIES)}, "
+            f"generated: {', '.join(GENERATED_PATHS)} (or give the path of a .csv file)"
         )
     if not path.is_file():
         raise ValueError(f"trajectory file {path}: does not exist")
