@@ -70,7 +70,7 @@ if [ "$(cat "$INSTALL/.flycam-msgs" 2>/dev/null)" != "$msgs_hash" ]; then
 fi
 
 # 4. the Python packages, editable
-py_hash="$(hash_of "$ROOT"/src/flycam_*/setup.py "$ROOT"/src/flycam_*/package.xml)"
+py_hash="$(hash_of "$ROOT"/src/flycam_*/setup.py "$ROOT"/src/flycam_*/setup.cfg "$ROOT"/src/flycam_*/package.xml)"
 if [ "$(cat "$VENV/.flycam-pkgs" 2>/dev/null)" != "$py_hash" ]; then
   run_stage "installing flycam_agent, flycam_world, flycam_tools, flycam_px4 (editable)" "$LOG_DIR/pkgs.log" \
     "$VENV/bin/python" -m pip install --disable-pip-version-check --no-deps --no-build-isolation \
@@ -78,3 +78,8 @@ if [ "$(cat "$VENV/.flycam-pkgs" 2>/dev/null)" != "$py_hash" ]; then
     || die "installing the flycam Python packages failed (see $LOG_DIR/pkgs.log)"
   echo "$py_hash" >"$VENV/.flycam-pkgs"
 fi
+# ament_python puts the console scripts in lib/<package> (where `ros2 run` looks); link them into the venv's
+# bin too, so every flycam-* command is on PATH wherever the venv is (env.sh, `source .venv/bin/activate`)
+for script in "$VENV"/lib/flycam_*/flycam-*; do
+  if [ -e "$script" ]; then ln -sf "$script" "$VENV/bin/$(basename "$script")"; fi
+done
