@@ -80,6 +80,7 @@ from flycam_tools.cli import OneLineParser
 from flycam_tools.errors import BagError
 from flycam_tools.messages import message_class
 from flycam_tools.metrics import DETECTED, GroundTruthSeries, target_visible
+from flycam_tools.recorder import run_topics
 from flycam_tools.scene3d import SCENE_TOPICS, SceneBuilder, SceneMessage, ground_truth_of_cdr
 
 __all__ = [
@@ -128,19 +129,16 @@ VIEW_RATIO_SCHEMA: dict[str, Any] = {
 def input_topics(scenario: Scenario) -> tuple[dict[str, str], dict[str, str]]:
     """What the live view reads from a run: (per-step topics, latched topics), each topic -> type name.
 
-    Per step: the ground truth, each drone's odometry, detection, image (rendered camera) and camera
-    mounting (stabilised mount). Latched: each drone's camera info, and its mounting for a rigid mount.
+    The recorder's topics of the run (:func:`flycam_tools.recorder.run_topics`: one table of the run's topics)
+    that the scene and the channels need: the ground truth, and each drone's odometry, detection, image
+    (rendered camera), camera mounting (per step when stabilised, latched when rigid) and camera info (latched).
     """
-    per_step = {GROUND_TRUTH_TOPIC: "flycam_msgs/msg/WorldState"}
+    wanted = (ODOM, DETECTION, IMAGE, MOUNTING, CAMERA_INFO)
+    per_step: dict[str, str] = {}
     latched: dict[str, str] = {}
-    stabilised = scenario.camera_mount in STABILISED_MOUNTS
-    for i in range(1, scenario.n_cameras + 1):
-        per_step[drone_topic(i, ODOM)] = "nav_msgs/msg/Odometry"
-        per_step[drone_topic(i, DETECTION)] = "flycam_msgs/msg/Detection"
-        if scenario.camera_mode == "rendered":
-            per_step[drone_topic(i, IMAGE)] = "sensor_msgs/msg/Image"
-        (per_step if stabilised else latched)[drone_topic(i, MOUNTING)] = "geometry_msgs/msg/TransformStamped"
-        latched[drone_topic(i, CAMERA_INFO)] = "sensor_msgs/msg/CameraInfo"
+    for topic in run_topics(scenario):
+        if topic.name == GROUND_TRUTH_TOPIC or (topic.name.startswith("/fc") and topic.name.endswith(wanted)):
+            (per_step if topic.per_step else latched)[topic.name] = topic.msgtype
     return per_step, latched
 
 
@@ -226,7 +224,7 @@ class LiveServer:
 
     Args:
         topics: topic -> type name (``pkg/msg/Name``) of the channels to serve.
-        typestore: rosbags typestore that knows those types (for their schemas and to serialise scene messages).
+        typestore: rosbags typestore that knows those types (for their ros2msg schemas).
         host, port: where to listen (port 0: any free port; :attr:`port` tells).
         latched: topics whose last messages are sent again when a client subscribes to them.
         playback: a foxglove ServerListener and the bag's time range [ns] for ranged playback (replay);
@@ -236,7 +234,6 @@ class LiveServer:
     def __init__(self, topics: Mapping[str, str], typestore: Any, *, host: str = DEFAULT_HOST,
                  port: int = DEFAULT_PORT, latched: Iterable[str] = (),
                  playback: tuple[Any, tuple[int, int]] | None = None) -> None:
-        self.typestore = typestore
         self.context = foxglove.Context()
         self.latched = set(latched)
         self._latched_data: dict[str, list[tuple[bytes, int]]] = {}
@@ -341,7 +338,6 @@ class LiveView:
 
     def __init__(self, scenario: Scenario, typestore: Any, *, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
                  log: Callable[[str], None] = print) -> None:
-        self.scenario = scenario
         self.per_step, latched = input_topics(scenario)
         self.latched_inputs = latched
         self.ids = list(range(1, scenario.n_cameras + 1))
@@ -426,7 +422,7 @@ def connect_hint(host: str, port: int) -> str:
 def check_host(host: str, warn: Callable[[str], None]) -> None:
     """Warn (one line) when the live view is asked to listen beyond loopback."""
     if host not in LOOPBACK_HOSTS:
-        warn(f"live view listening on {host}, not loopback: anyone who can reach port on that address sees the "
+        warn(f"live view listening on {host}, not loopback: anyone who can reach the port on that address sees the "
              f"run's images, poses and scenario (docs/SECURITY.md)")
 
 
@@ -449,13 +445,12 @@ class BagPlayer:
     until :meth:`run`'s ``stop()`` is true.
     """
 
-    def __init__(self, bag: str | Path, *, rate: float = 1.0, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
-                 log: Callable[[str], None] = print) -> None:
+    def __init__(self, bag: str | Path, *, rate: float = 1.0, host: str = DEFAULT_HOST,
+                 port: int = DEFAULT_PORT) -> None:
         if not rate > 0 or not math.isfinite(rate):
             raise ValueError(f"--rate must be a positive number, got {rate}")
         self.bag = Path(bag)
         self.rate = rate
-        self.log = log
         topics = {name: info.msgtype for name, info in bag_topics(self.bag).items()}
         self.served = {name: msgtype for name, msgtype in served_topics(topics).items() if name in topics}
         self.latched = [name for name in self.served if name == SCENE_TOPICS[0][0] or name.endswith(CAMERA_INFO)]
@@ -464,7 +459,6 @@ class BagPlayer:
             self.start_ns, self.end_ns = int(reader.start_time), int(reader.end_time)
         self.typestore = flycam_typestore()
         self.latched_messages = list(iter_raw_messages(self.bag, topics=self.latched))
-        self.n_cameras = sum(1 for name in topics if name.endswith("/" + DETECTION))
         self._lock = threading.Lock()
         self.playing = True
         self.speed = 1.0
@@ -591,7 +585,7 @@ def serve_bag(bag: str | Path, *, rate: float = 1.0, host: str = DEFAULT_HOST, p
     """``flycam-replay BAG --live``: serve ``bag`` (see :class:`BagPlayer`) until the end (``stay=False``) or
     ``stop()``; one line on how to connect, one at the end."""
     check_host(host, log)
-    player = BagPlayer(bag, rate=rate, host=host, port=port, log=log)
+    player = BagPlayer(bag, rate=rate, host=host, port=port)
     try:
         log(f"serving {bag}: {len(player.served) + 1} channels, "
             f"{(player.end_ns - player.start_ns) / NS_PER_S:.2f} s of run at {rate:g} x; "
