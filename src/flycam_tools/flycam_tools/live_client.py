@@ -26,7 +26,7 @@ from websockets.exceptions import ConnectionClosed, InvalidHandshake
 from websockets.sync.client import ClientConnection, connect
 from websockets.typing import Subprotocol
 
-__all__ = ["SUBPROTOCOLS", "Channel", "LiveClient", "Received", "main"]
+__all__ = ["SUBPROTOCOLS", "Channel", "LiveClient", "Received", "decode", "main"]
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 MESSAGE_DATA = 0x01

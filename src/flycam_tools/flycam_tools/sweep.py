@@ -373,6 +373,7 @@ def run_sweep(sweep: Sweep, *, cache: pathlib.Path, jobs: int | None = None, sch
     return [{"error": failed[target]} if target in failed else json.loads(target.read_text(encoding="utf-8"))
             for target in targets]
 
+
 def write_table(sweep: Sweep, results: Iterable[dict[str, Any]], out: pathlib.Path) -> None:
     """One CSV row per run: the grid values, the summary measures, then ``error`` (empty, or why the run failed)."""
     measures = [key for key in SUMMARY_KEYS if key not in sweep.axes]
