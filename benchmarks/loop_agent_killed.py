@@ -6,7 +6,8 @@ times, each pytest run under a CPU hog (one busy loop per core, ``nice`` 0, a ha
 one line per run and the count of passes per world, k/n. Not part of the suite (about 2 minutes a run).
 
     source launch_scripts/env.sh
-    python benchmarks/loop_agent_killed.py --runs 30 [--no-hog] [--out DIR] [--minutes M]
+    python benchmarks/loop_agent_killed.py --runs 30 [--no-hog] [--world both|pybullet|kinematic] [--out DIR]
+        [--minutes M]
 
 ``--minutes M``: start no new run after M minutes (the run in progress ends normally); the report counts the
 runs done.
@@ -22,17 +23,16 @@ import collections
 import math
 import os
 import pathlib
-import signal
-import subprocess
 import sys
 import tempfile
 import time
-import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "test"))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 from integration.load import CpuHog, slowdown  # noqa: E402  (the test's own hog)
+from pytest_runs import run_pytest  # noqa: E402
 
 __all__ = ["main", "run_once"]
 
@@ -40,25 +40,13 @@ TEST = "test/integration/test_agent_killed.py::test_killed_agent_is_tolerated_an
 RUN_TIMEOUT_S = 1800.0
 
 
-def run_once(out: pathlib.Path) -> tuple[dict[str, str], float]:
-    """One pytest run of :data:`TEST`; ``({test id: "passed" | "failed" | "skipped" | "error"}, wall [s])``."""
-    junit = out / "junit.xml"
-    started = time.monotonic()
-    with (out / "pytest.log").open("w") as log:
-        # SIGINT back to its default in pytest and all it starts (started from a background job, we ignore it)
-        subprocess.run([sys.executable, "-m", "pytest", TEST, "-q", "-s", "-p", "no:cacheprovider",
-                        f"--junitxml={junit}"], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
-                       timeout=RUN_TIMEOUT_S, check=False,
-                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    wall = time.monotonic() - started
-    outcomes: dict[str, str] = {}
-    if junit.is_file():
-        for case in ET.parse(junit).getroot().iter("testcase"):
-            name = case.get("name", "?")
-            kinds = {child.tag for child in case}
-            outcomes[name] = ("failed" if "failure" in kinds else "error" if "error" in kinds
-                              else "skipped" if "skipped" in kinds else "passed")
-    return outcomes, wall
+def run_once(out: pathlib.Path, world: str = "both") -> tuple[dict[str, str], float]:
+    """One pytest run of :data:`TEST` (``world``: both parametrisations, or the one of that world);
+    ``({test name: "passed" | "failed" | "skipped" | "error"}, wall [s])``."""
+    select = [] if world == "both" else ["-k", world]
+    outcomes, wall, _status = run_pytest([sys.executable, "-m", "pytest", TEST, *select, "-q", "-s",
+                                          "-p", "no:cacheprovider"], ROOT, out, RUN_TIMEOUT_S)
+    return {name.split("::")[-1]: outcome for name, outcome in outcomes.items()}, wall
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -67,6 +55,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=30, help="pytest runs (each runs both worlds)")
     parser.add_argument("--no-hog", action="store_true", help="no CPU hog: the machine as it is")
     parser.add_argument("--out", type=pathlib.Path, default=None, help="keep every run's log here")
+    parser.add_argument("--world", choices=("both", "pybullet", "kinematic"), default="both",
+                        help="both parametrisations per run (default), or one")
     parser.add_argument("--minutes", type=float, default=math.inf, help="start no new run after this many minutes")
     args = parser.parse_args(argv)
     if args.runs < 1:
@@ -87,11 +77,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         load = os.getloadavg()[0]
         if args.no_hog:
             factor = slowdown()
-            outcomes, wall = run_once(out)
+            outcomes, wall = run_once(out, args.world)
         else:
             with CpuHog():
                 factor = slowdown()
-                outcomes, wall = run_once(out)
+                outcomes, wall = run_once(out, args.world)
         for name, outcome in outcomes.items():
             seen[name] += 1
             passed[name] += outcome == "passed"
