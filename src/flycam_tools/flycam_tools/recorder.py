@@ -54,6 +54,7 @@ import flycam_tools
 from flycam_agent.common import contract
 from flycam_agent.common.contract import STABILISED_MOUNTS
 from flycam_agent.common.scenario import Scenario, scenario_to_yaml
+from flycam_agent.common.wait_clock import logged_wait_clock
 from flycam_agent.ros import cdr, ros_io
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, VelocityShare, WorldState
 from flycam_tools.bag import RUN_COMPLETE, RUN_STATUS_KEY, RunWriter
@@ -140,7 +141,9 @@ class RecorderNode(Node):
         self.latched_topics = [t for t in self.topics if not t.per_step]
         self.latched_pending: dict[str, list[bytes]] = {}
         self.latched_written = not self.latched_topics
-        self.bucket_started: dict[int, float] = {}  # wall time of each pending step's first message
+        self.bucket_started: dict[int, float] = {}  # wait-clock time of each pending step's first message
+        # the silence below is timed on a WaitClock: a stall of this process or of the machine is not silence
+        self.wait_clock = logged_wait_clock(lambda level, message: ros_io.log(self, level, message))
         # drones whose messages stopped (a killed agent; free-running, also a lost vehicle whose own drivers
         # publish its odometry and camera mount), with the topics that stopped: a step is complete without them
         self.silent: dict[int, set[str]] = {}
@@ -199,7 +202,7 @@ class RecorderNode(Node):
                 del self.silent[i]
                 self.get_logger().info(f"drone {i} is heard again ({topic.name} of step {step})")
             if step not in self.pending:
-                self.bucket_started[step] = time.monotonic()
+                self.bucket_started[step] = self.wait_clock()
             bucket = self.pending.setdefault(step, {})
             if topic.name in bucket:
                 self.get_logger().warning(f"{topic.name}: second message of step {step}; keeping both")
@@ -222,9 +225,10 @@ class RecorderNode(Node):
         vehicle was lost): the step is complete without those. (Twice share_timeout: that long the dead agent's
         neighbours wait before they send theirs. Timed per step, so the next step's messages do not postpone
         it.)"""
+        now = self.wait_clock()  # read at every poll: a WaitClock sees stalls between reads
         bucket = self.pending.get(self.next_step)
         started = self.bucket_started.get(self.next_step)
-        if not bucket or started is None or time.monotonic() - started < SILENCE_FACTOR * self.scenario.share_timeout:
+        if not bucket or started is None or now - started < SILENCE_FACTOR * self.scenario.share_timeout:
             return
         missing = {t.name for t in self.per_step} - set(bucket)
         late = {i for i, topics in self.drone_topics.items() if (missing & topics) - self.silent.get(i, set())}

@@ -93,9 +93,10 @@ class Scenario:
         hold_altitude: goals keep the take-off altitude (paper Sec. III: one altitude for all).
         lockstep: distributed runs: the world waits for every goal and the recorder each step.
         step_timeout: lockstep: seconds the world waits for a missing goal before it lets that
-            drone keep its last goal, > 0.
+            drone keep its last goal, > 0 (on a WaitClock: a stall of the world's process or of the
+            machine is not counted, flycam_agent/common/wait_clock.py).
         share_timeout: seconds an agent waits for a neighbour's velocity share before it goes on
-            without that neighbour (until it is heard again), > 0.
+            without that neighbour (until it is heard again), > 0 (on a WaitClock too).
         share_loss: fault injection: probability that a neighbour's velocity share is lost on its
             way to an agent, in [0, 1] (flycam_agent/core/faults.py).
         image_loss: fault injection: probability that a camera image is lost, in [0, 1].

@@ -21,8 +21,10 @@ N schedulers and carries their shares between them. So both run the same decisio
   later one for an agent (re)started in a run in progress, which starts from its odometry
   velocity. Sensors far ahead of the step in progress mean the agent fell behind the world (it
   was restarted and missed shares while matched): it joins again at the world's step.
-- **Silent neighbours.** A neighbour whose share is ``share_timeout`` seconds late (wall clock,
-  from the start of the round) is silent: the rounds go on without it until it is heard again.
+- **Silent neighbours.** A neighbour whose share is ``share_timeout`` seconds late (from the start of
+  the round, on the injected clock: the node gives a :class:`~flycam_agent.common.wait_clock.WaitClock`,
+  so a stall of this process or of the machine is not taken for a silent neighbour) is silent: the
+  rounds go on without it until it is heard again.
 - **Free-running** (``lockstep: false``): once every sensor of a newer step is in, the step in progress
   is finished with what it has; a step whose own sensors never all came is skipped (the camera core
   counts it as no detection, :meth:`~flycam_agent.core.agent.FlyingCamera.skip`). One newer sensor is
@@ -191,10 +193,13 @@ class AgentScheduler:
         self._advance()
 
     def check_silence(self) -> None:
-        """A neighbour whose share is late by share_timeout is silent: go on without it (it may come back)."""
+        """A neighbour whose share is late by share_timeout is silent: go on without it (it may come back).
+
+        Called every poll period; it reads the clock each time (a WaitClock sees a stall only between reads)."""
+        now = self.clock()
         if self.camera is None or self.predicted_result is None:
             return
-        if self.clock() - self.waiting_since < self.share_timeout:
+        if now - self.waiting_since < self.share_timeout:
             return
         kind = ShareKind.PREDICTED if self.consensus_velocity is None else ShareKind.CONSENSUS
         got = self.shares[kind].get(self.step, {})

@@ -47,6 +47,7 @@ from flycam_agent.common.contract import (
     step_of_ns,
 )
 from flycam_agent.common.geometry import quat_to_matrix
+from flycam_agent.common.wait_clock import logged_wait_clock
 from flycam_agent.core.agent import GoalResult, PredictResult
 from flycam_agent.core.config import agent_config, message_loss
 from flycam_agent.core.detection import TargetDetection
@@ -93,6 +94,7 @@ class AgentNode(Node):
             self.config, self.agent_id, self.neighbour_ids, self.scenario.seed, stabilised=self.stabilised,
             lockstep=self.scenario.lockstep, share_timeout=self.scenario.share_timeout,
             loss=message_loss(self.scenario, self.agent_id), log=self._log,
+            clock=logged_wait_clock(self._log),  # a stall of this process or the machine is not silence
         )
         self.ready_sent = False
         self.last_wait_log = time.monotonic()

@@ -150,6 +150,9 @@ class WorldHost:
         unmatched: what else the start waits for, e.g. the readers of the world's own topics that its writers have
             not matched yet (the node's; names like "2 matched subscribers of /fc1/odom"); None: nothing.
         clock: monotonic seconds (injectable for tests).
+        wait_clock: the clock ``step_timeout`` is measured on (default ``clock``; the nodes give a
+            :class:`~flycam_agent.common.wait_clock.WaitClock`, so that a stall of the world's process or of
+            the machine is not taken for a drone that stopped answering).
     """
 
     def __init__(
@@ -167,6 +170,7 @@ class WorldHost:
         on_step: Callable[[int], None] | None = None,
         unmatched: Callable[[], list[str]] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        wait_clock: Callable[[], float] | None = None,
     ) -> None:
         self.world = world
         self.port = port
@@ -181,6 +185,7 @@ class WorldHost:
         self.announce_start = announce_start
         self.start_at: float | None = None  # clock time of step 0, once decided (with a start lead)
         self.clock = clock
+        self.wait_clock = clock if wait_clock is None else wait_clock
         self.ids: tuple[int, ...] = tuple(world.agent_ids)
         self.goals: dict[int, dict[int, DroneGoal]] = {}
         self.acked: set[int] = set()
@@ -328,9 +333,9 @@ class WorldHost:
 
         Duplicate agent ids are checked at start only: the endpoints of a killed agent stay in the DDS
         graph for its lease duration, so mid-run a restarted agent would look like a duplicate."""
+        waited = self.wait_clock() - self.step_started  # read at every poll: a WaitClock sees stalls between reads
         if not (self.running and self.lockstep) or self.finished:
             return
-        waited = self.clock() - self.step_started
         if waited < self.step_timeout:
             return
         k = self.published
@@ -374,6 +379,11 @@ class WorldHost:
         self.profile.steps += 1
         self.profile.lap("fly")
 
+    def _stalls(self) -> str:
+        """", k stalls of the world's process (longest X s)" when its wait clock is a WaitClock that saw any."""
+        stalls = getattr(self.wait_clock, "stalls", 0)
+        return f", {stalls} stalls (longest {self.wait_clock.longest_stall:.1f} s)" if stalls else ""  # type: ignore[attr-defined]
+
     def _next_step(self) -> None:
         """After flying step k: publish step k+1, or end the run."""
         self.acked.discard(self.published)
@@ -384,7 +394,7 @@ class WorldHost:
             self.port.log("info",
                           f"run complete: {steps} steps in {wall:.2f} s ({steps / max(wall, 1e-9):.1f} steps/s, "
                           f"{steps * dk / max(wall, 1e-9):.2f}x real time), {self.timeouts} step timeouts, "
-                          f"{self.rejected} rejected messages")
+                          f"{self.rejected} rejected messages{self._stalls()}")
             if not self.lockstep:
                 self.port.log("info", self.late_summary())
             self.port.log("info", self.profile.summary())
@@ -406,7 +416,7 @@ class WorldHost:
                 self.profile.lap("images")
                 self.port.publish_image(observation.step, agent_id, image)
                 self.profile.lap("publish")
-        self.step_started = self.clock()
+        self.step_started = self.wait_clock()
 
     def _images(self) -> Iterable[tuple[int, NDArray[np.uint8]]]:
         return self.world.images_as_ready()

@@ -46,6 +46,7 @@ from flycam_agent.common import contract
 from flycam_agent.common.contract import STABILISED_MOUNTS, WORLD_BACKENDS, DetectionStatus, drone_topic, ns_of_step
 from flycam_agent.common.geometry import quat_to_matrix
 from flycam_agent.common.scenario import Scenario
+from flycam_agent.common.wait_clock import logged_wait_clock
 from flycam_agent.ros import cdr, ros_io
 from flycam_msgs.msg import Detection, Goal, NeighbourReadings, StepAck, WorldState
 from flycam_world.backends import make_world
@@ -161,6 +162,7 @@ class WorldNode(Node):
             self.create_subscription(Goal, drone_topic(i, contract.GOAL), self._goal_handler(i), stream, raw=True)
         self.host = WorldHost(self.world, self, lockstep=self.scenario.lockstep, need_recorder=need_recorder,
                               step_timeout=self.scenario.step_timeout, start_timeout=start_timeout,
+                              wait_clock=logged_wait_clock(self.log),
                               extra_ready=() if extra_ready is None else extra_ready(self.scenario),
                               start_lead=0.0 if start_lead is None else start_lead(self.scenario),
                               announce_start=self._announce_start,
