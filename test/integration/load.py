@@ -12,6 +12,7 @@ Tests scale their wall-clock limits with it (:func:`scaled`) instead of guessing
 from __future__ import annotations
 
 import os
+import pathlib
 import resource
 import signal
 import subprocess
@@ -19,7 +20,7 @@ import sys
 import time
 from types import TracebackType
 
-__all__ = ["HOG_ENV", "CpuHog", "scaled", "slowdown"]
+__all__ = ["HOG_ENV", "CpuHog", "cpu_seconds", "scaled", "slowdown"]
 
 HOG_ENV = "FLYCAM_CPU_HOG_PIDS"
 """Set (to the PIDs) while a :class:`CpuHog` runs; a test that wants load and sees it set starts no second hog."""
@@ -27,6 +28,10 @@ DEFAULT_LIMIT_S = 900.0
 """[s] hard limit of every hog process (wall time, and CPU time through RLIMIT_CPU)."""
 CALIBRATION_CPU_S = 0.2
 """[s] of CPU work timed by :func:`slowdown`."""
+STARTUP_TIMEOUT_S = 10.0
+"""[s] at most this long :class:`CpuHog` waits for its processes to be busy."""
+BUSY_CPU_S = 0.1
+"""[s] of CPU each hog process has used when it counts as busy."""
 MAX_SLOWDOWN = 6.0
 """Cap of :func:`slowdown` (a measurement disturbed by a pause of the whole machine stays bounded)."""
 
@@ -36,6 +41,15 @@ deadline = time.monotonic() + float(sys.argv[1])
 while time.monotonic() < deadline:
     sum(range(1000))
 """
+
+
+def cpu_seconds(pid: int, ticks_per_s: int) -> float:
+    """CPU time [s] (user + system) process ``pid`` has used so far; 0 when it is gone."""
+    try:
+        fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / ticks_per_s  # utime, stime (fields 14, 15 of proc(5))
 
 
 def _limit_cpu(limit_s: float) -> None:
@@ -65,7 +79,18 @@ class CpuHog:
                 [sys.executable, "-c", _BUSY_LOOP, str(self.limit_s)], stdin=subprocess.DEVNULL,
                 preexec_fn=lambda: _limit_cpu(self.limit_s)))
         os.environ[HOG_ENV] = " ".join(map(str, self.pids))
+        self._wait_until_busy()
         return self
+
+    def _wait_until_busy(self, timeout_s: float = STARTUP_TIMEOUT_S) -> None:
+        """Return once every hog process has run its busy loop for a while (a :func:`slowdown` measured right
+        after the start saw interpreters still starting: 1.24 once under a hog that later gave about 2)."""
+        deadline = time.monotonic() + timeout_s
+        ticks_per_s = os.sysconf("SC_CLK_TCK")
+        while time.monotonic() < deadline:
+            if all(cpu_seconds(pid, ticks_per_s) >= BUSY_CPU_S for pid in self.pids):
+                return
+            time.sleep(0.05)
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
