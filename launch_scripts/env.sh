@@ -8,6 +8,13 @@
 
 _flycam_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export FLYCAM_ROOT="$_flycam_root"
+# A fresh checkout has no venv yet: set it up here (setup.sh, idempotent, ~3 min the first time), so the
+# flycam-* commands the README names are found right after sourcing this file.
+if [ ! -x "$_flycam_root/.venv/bin/flycam-judge" ] && [ -z "${FLYCAM_SETUP_RUNNING:-}" ]; then
+  echo "flycam: no set-up venv in $_flycam_root/.venv yet: running launch_scripts/setup.sh" >&2
+  FLYCAM_SETUP_RUNNING=1 bash "$_flycam_root/launch_scripts/setup.sh" >&2 \
+    || echo "flycam: setup failed (see above); the flycam-* commands are not available" >&2
+fi
 export VIRTUAL_ENV="$_flycam_root/.venv"
 case ":$PATH:" in *":$VIRTUAL_ENV/bin:"*) ;; *) export PATH="$VIRTUAL_ENV/bin:$PATH" ;; esac
 # The flycam-* commands: ament_python installs console scripts into lib/<package> (the layout
