@@ -52,6 +52,19 @@ def stop_processes(processes: list[Process]) -> None:
         proc.log.close()
 
 
+def stop_script(proc: subprocess.Popen[str]) -> None:
+    """Stop a launch script started with ``start_new_session=True`` that is still running: SIGTERM (its trap
+    stops the children it started, by PID), then after STOP_GRACE_S SIGKILL to its process group."""
+    if proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.communicate(timeout=STOP_GRACE_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)  # the group of the script we started
+        proc.communicate()
+
+
 def run_formation(out: pathlib.Path, args: Sequence[str], *, timeout_s: float = 300.0,
                   env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     """Run launch_scripts/run_formation.sh --out OUT ARGS; the script stops its own children.
@@ -65,12 +78,7 @@ def run_formation(out: pathlib.Path, args: Sequence[str], *, timeout_s: float = 
     try:
         stdout, stderr = proc.communicate(timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.communicate(timeout=STOP_GRACE_S)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)  # the group of the script we started
-            proc.communicate()
+        stop_script(proc)
         raise
     result = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
     if result.returncode != 0:

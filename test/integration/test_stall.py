@@ -27,7 +27,7 @@ from flycam_agent.common.scenario import load_scenario
 from flycam_tools.reference import run_reference
 
 from .load import scaled
-from .runs import RUN_FORMATION, STOP_GRACE_S, agent_outputs
+from .runs import RUN_FORMATION, agent_outputs, stop_script
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -85,13 +85,7 @@ def test_a_stall_of_every_process_changes_nothing_in_a_lockstep_run(tmp_path: pa
             assert _freeze(script, FREEZE_S) >= N + 2  # agents, world, recorder (and their wrappers)
         stdout, stderr = script.communicate(timeout=scaled(240, machine))
     finally:
-        if script.poll() is None:
-            script.send_signal(signal.SIGTERM)
-            try:
-                script.communicate(timeout=STOP_GRACE_S)
-            except subprocess.TimeoutExpired:
-                script.kill()
-                script.communicate()
+        stop_script(script)
     assert script.returncode == 0, stdout + stderr
     logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
     assert f"run complete: {STEPS} steps" in logs["world"] and "0 step timeouts" in logs["world"], logs["world"]

@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 
 from flycam_agent.common.contract import RECORDER_NODE, ready_name
 from flycam_agent.common.geometry import FloatArray
+from flycam_agent.common.wait_clock import WaitClock
 from flycam_world.core.world import DroneGoal, WorldModel, WorldObservation
 
 __all__ = ["EXIT_FAILED_START", "EXIT_OK", "StepProfile", "WorldHost", "WorldPort"]
@@ -170,7 +171,7 @@ class WorldHost:
         on_step: Callable[[int], None] | None = None,
         unmatched: Callable[[], list[str]] | None = None,
         clock: Callable[[], float] = time.monotonic,
-        wait_clock: Callable[[], float] | None = None,
+        wait_clock: WaitClock | None = None,
     ) -> None:
         self.world = world
         self.port = port
@@ -185,7 +186,8 @@ class WorldHost:
         self.announce_start = announce_start
         self.start_at: float | None = None  # clock time of step 0, once decided (with a start lead)
         self.clock = clock
-        self.wait_clock = clock if wait_clock is None else wait_clock
+        self.wait_clock: Callable[[], float] = clock if wait_clock is None else wait_clock
+        self.stall_clock = wait_clock  # its stall counts go into the last line
         self.ids: tuple[int, ...] = tuple(world.agent_ids)
         self.goals: dict[int, dict[int, DroneGoal]] = {}
         self.acked: set[int] = set()
@@ -380,9 +382,9 @@ class WorldHost:
         self.profile.lap("fly")
 
     def _stalls(self) -> str:
-        """", k stalls of the world's process (longest X s)" when its wait clock is a WaitClock that saw any."""
-        stalls = getattr(self.wait_clock, "stalls", 0)
-        return f", {stalls} stalls (longest {self.wait_clock.longest_stall:.1f} s)" if stalls else ""  # type: ignore[attr-defined]
+        """", k stalls of the world's process (longest X s)" when its WaitClock saw any."""
+        clock = self.stall_clock
+        return f", {clock.stalls} stalls (longest {clock.longest_stall:.1f} s)" if clock and clock.stalls else ""
 
     def _next_step(self) -> None:
         """After flying step k: publish step k+1, or end the run."""
